@@ -7,16 +7,22 @@ Without ``--video`` it renders one drive of the built-in simulator scenario at 1
 ``--synthetic`` (or if the simulator cannot run) it renders a plain test road with the camera model
 and ``cv2.fillPoly`` instead.  Then, alternating ``--repeats`` times and keeping each one's best:
 
-- ``decode``: ``cv2.VideoCapture.read`` over the file, nothing else (the physical limit on a CPU);
+- ``decode``: ``cv2.VideoCapture.read`` over the file, nothing else: decoding to BGR frames, the
+  baseline the issue names;
+- ``decode-Y``: the same without the colour conversion (``CAP_PROP_CONVERT_RGB`` off: the decoder's
+  luma plane), the true floor for a detector that reads brightness only;
 - ``chain``: :class:`VideoSource` + :class:`Perception` (classical detector, tracking), i.e. decode,
-  bird's-eye sampling, ridge filter, fitting and tracking of every frame (the default configuration);
-- ``chain/2``: the same with ``detect_every=2`` (detection on every other frame, the tracks' prediction
+  bird's-eye sampling, ridge filter, fitting and tracking of every frame (the default configuration,
+  as processing runs it: luma frames);
+- ``chain-BGR``: the same chain fed BGR frames (as before luma frames were read);
+- ``chain/2``: the chain with ``detect_every=2`` (detection on every other frame, the tracks' prediction
   reported in between: detection at 15 Hz, output at 30 Hz).
 
 Both run with ``cv2.setNumThreads(1)`` and one BLAS thread (``OPENBLAS_NUM_THREADS=1`` unless set).
 It prints frames/s per wall-clock second and per CPU-second of
 this process (on the shared 2-core machine the wall figure drops whenever others run; the CPU figure
-is what one free core would do) and the ratio chain/decode.  Target (issue 4): ratio >= 0.8.
+is what one free core would do) and the ratios of each chain to both decodings.  Target (issue 4):
+ratio to ``decode`` >= 0.8.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
@@ -69,8 +76,9 @@ def _synthetic(out: Path, frames: int) -> tuple[Path, Path]:
     return path, camera
 
 
-def _decode(path: Path) -> tuple[int, Clock]:
+def _decode(path: Path, convert: bool = True) -> tuple[int, Clock]:
     cap = cv2.VideoCapture(str(path))
+    cap.set(cv2.CAP_PROP_CONVERT_RGB, 1.0 if convert else 0.0)
     n = 0
     with Clock() as clock:
         while True:
@@ -82,12 +90,12 @@ def _decode(path: Path) -> tuple[int, Clock]:
     return n, clock
 
 
-def _chain(path: Path, camera: CameraModel, config: PerceptionConfig) -> tuple[int, Clock, int]:
-    perception = Perception(camera, config)
+def _chain(path: Path, camera: CameraModel, config: PerceptionConfig, luma: bool) -> tuple[int, Clock, int]:
     source = VideoSource(path, camera)
+    perception = Perception(camera, replace(config, luma_levels=source.luma_levels) if luma else config)
     n = boundaries = 0
     with Clock() as clock:
-        for result in perception.run(source.frames()):
+        for result in perception.run(source.frames(luma=luma)):
             n += 1
             boundaries += len(result.boundaries)
     return n, clock, boundaries
@@ -120,14 +128,18 @@ def main() -> None:
                 video, camera_path = _synthetic(Path(tmp), args.frames)
                 source = "synthetic road"
         camera = CameraModel.from_dict(json.loads(Path(camera_path).read_text()))
-        configs = {"chain": PerceptionConfig(), "chain/2": PerceptionConfig(detect_every=2)}
+        configs = {
+            "chain": (PerceptionConfig(), True),
+            "chain-BGR": (PerceptionConfig(), False),
+            "chain/2": (PerceptionConfig(detect_every=2), True),
+        }
         best: dict[str, tuple[float, float]] = {}
         n_frames = n_bound = 0
         for _ in range(args.repeats):
             n_frames, dec = _decode(video)
-            clocks = [("decode", dec)]
-            for name, config in configs.items():
-                n_chain, ch, bounds = _chain(video, camera, config)
+            clocks = [("decode", dec), ("decode-Y", _decode(video, convert=False)[1])]
+            for name, (config, luma) in configs.items():
+                n_chain, ch, bounds = _chain(video, camera, config, luma)
                 assert n_chain == n_frames, (n_chain, n_frames)
                 clocks.append((name, ch))
                 n_bound = bounds if name == "chain" else n_bound
@@ -141,16 +153,17 @@ def main() -> None:
         )
         for name, (wall, cpu) in best.items():
             print(
-                f"  {name:7s} {n_frames / wall:7.1f} frames/s wall  {n_frames / cpu:7.1f} frames/s CPU  "
+                f"  {name:9s} {n_frames / wall:7.1f} frames/s wall  {n_frames / cpu:7.1f} frames/s CPU  "
                 f"({1000 * cpu / n_frames:.2f} ms CPU per frame)"
             )
         print(f"  {n_bound / n_frames:.2f} boundaries reported per frame")
-        for name in configs:
-            alone = (best[name][1] - best["decode"][1]) / n_frames * 1000
+        for name, (_, luma) in configs.items():
+            base = "decode-Y" if luma else "decode"
+            alone = (best[name][1] - best[base][1]) / n_frames * 1000
             print(
-                f"  {name:7s} perception alone {alone:.2f} ms CPU per frame; ratio to decoding "
-                f"{best['decode'][0] / best[name][0]:.3f} (wall), {best['decode'][1] / best[name][1]:.3f} (CPU); "
-                "target >= 0.8"
+                f"  {name:9s} perception alone {alone:.2f} ms CPU per frame (beyond {base}); ratio to decode "
+                f"{best['decode'][0] / best[name][0]:.3f} wall, {best['decode'][1] / best[name][1]:.3f} CPU "
+                f"(target >= 0.8); to decode-Y {best['decode-Y'][1] / best[name][1]:.3f} CPU"
             )
 
 

@@ -13,6 +13,7 @@ depends on the grid size only, not on the frame size.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import cv2
@@ -24,6 +25,7 @@ from edge_agent.geo.camera import CameraModel
 FloatArray = npt.NDArray[np.float64]
 Float32Array = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
+FULL_RANGE = (0, 255)  # black and white of 8-bit BGR and of full-range luma
 
 
 @dataclass(frozen=True)
@@ -152,16 +154,33 @@ class GroundGrid:
         """Forward length (m) that each row stands for, for coverage measures."""
         return np.asarray(np.gradient(self.xs))
 
-    def sample(self, image_bgr: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
-        """The grid's 8-bit brightness image (luma; yellow paint keeps ~90 % of the contrast of white)."""
-        if image_bgr.shape[:2] != (self.camera.height, self.camera.width):
+    def sample(self, image: npt.NDArray[np.uint8], luma_levels: tuple[int, int] = FULL_RANGE) -> npt.NDArray[np.uint8]:
+        """The grid's 8-bit brightness image (luma; yellow paint keeps ~90 % of the contrast of white).
+
+        ``image`` is a BGR frame, or a single-channel luma frame whose black and white are
+        ``luma_levels`` (a video decoder's own luma plane is 16..235).  Luma is stretched to 0..255 on
+        the grid, not on the frame: the grid is ~1 % of a large frame's pixels.
+        """
+        if image.shape[:2] != (self.camera.height, self.camera.width):
             raise ValueError(
-                f"frame is {image_bgr.shape[1]}x{image_bgr.shape[0]} px but the camera is "
+                f"frame is {image.shape[1]}x{image.shape[0]} px but the camera is "
                 f"{self.camera.width}x{self.camera.height}"
             )
         bev = cv2.remap(
-            image_bgr, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+            image, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-        if bev.ndim == 2:
+        if bev.ndim != 2:
+            return np.asarray(cv2.cvtColor(bev, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        if luma_levels == FULL_RANGE:
             return np.asarray(bev, dtype=np.uint8)
-        return np.asarray(cv2.cvtColor(bev, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        return np.asarray(cv2.LUT(bev, level_table(luma_levels)), dtype=np.uint8)
+
+
+@functools.lru_cache(maxsize=8)
+def level_table(luma_levels: tuple[int, int]) -> npt.NDArray[np.uint8]:
+    """A 256-entry table that maps luma with black and white at ``luma_levels`` to 0..255."""
+    black, white = luma_levels
+    if not 0 <= black < white <= 255:
+        raise ValueError(f"luma levels need 0 <= black < white <= 255, got {luma_levels}")
+    stretched = (np.arange(256.0) - black) * (255.0 / (white - black))
+    return np.clip(np.round(stretched), 0, 255).astype(np.uint8)

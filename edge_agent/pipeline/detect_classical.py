@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from edge_agent.geo.camera import CameraModel
-from edge_agent.pipeline.birdseye import GridSpacing, GroundGrid, Roi
+from edge_agent.pipeline.birdseye import FULL_RANGE, GridSpacing, GroundGrid, Roi
 from edge_agent.pipeline.boundary_set import (
     BoundarySetConfig,
     Fitted,
@@ -51,6 +51,7 @@ class ClassicalConfig:
     fill_in: FillInConfig = field(default_factory=FillInConfig)
     strategy: str = "parallel"  # "parallel": shape search + MSAC per corridor; "sequential": plain MSAC
     seed: int = 0
+    luma_levels: tuple[int, int] = FULL_RANGE  # black and white of single-channel frames (video luma: 16, 235)
 
 
 def _conflict(a: Fitted, b: Fitted, config: BoundarySetConfig) -> bool:
@@ -72,11 +73,12 @@ class ClassicalDetector:
         self._last_ridge: RidgeMap | None = None  # the last frame's, for the sensitive pass
         self._response: Response | None = None
 
-    def candidates(self, image_bgr: npt.NDArray[np.uint8], reuse_noise: bool = False) -> Candidates:
-        """Candidate points of a frame; ``reuse_noise`` keeps the last frame's detection thresholds."""
+    def candidates(self, image: npt.NDArray[np.uint8], reuse_noise: bool = False) -> Candidates:
+        """Candidate points of a frame (BGR, or luma with the configured levels); ``reuse_noise`` keeps the
+        last frame's detection thresholds."""
         cached = self._thresholds if reuse_noise else None
         cfg = self.config.candidates
-        ridge = ridge_map(self.grid, self.grid.sample(image_bgr), cfg)
+        ridge = ridge_map(self.grid, self.grid.sample(image, self.config.luma_levels), cfg)
         cands, self._thresholds, _ = candidates_of_map(self.grid, ridge, cfg, cached)
         self._last_ridge, self._response = ridge, None
         return cands

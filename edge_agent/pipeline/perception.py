@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from edge_agent.errors import ConfigError
 from edge_agent.geo.camera import CameraModel
-from edge_agent.pipeline.birdseye import Roi
+from edge_agent.pipeline.birdseye import FULL_RANGE, Roi
 from edge_agent.pipeline.boundary_set import Fitted, to_boundaries
 from edge_agent.pipeline.candidates import Candidates
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
@@ -42,7 +42,7 @@ from edge_agent.pipeline.tracker import LaneTracker, TrackerConfig
 from edge_agent.pipeline.types import FramePerception, ParabolicBoundary
 
 Image = npt.NDArray[np.uint8]
-FrameInput = tuple[int, float, Image]  # (frame index, time in s, BGR image)
+FrameInput = tuple[int, float, Image]  # (frame index, time in s, BGR or, classical, luma image)
 _CONFIDENCE = MEASUREMENT_COLUMNS.index("confidence")
 
 
@@ -56,6 +56,9 @@ class PerceptionConfig:
     full_search_every: int = 10  # classical: frames between full searches; in between, fit around the tracks
     noise_every: int = 10  # classical: frames between measurements of the image noise (detection thresholds)
     detect_every: int = 1  # classical: detect on every n-th frame only; the others report the tracks' prediction
+    # classical: black and white of single-channel (luma) frames; a decoder's own luma plane is 16..235
+    # (VideoSource.luma_levels tells).  BGR frames are always 0..255.
+    luma_levels: tuple[int, int] = FULL_RANGE
     classical: ClassicalConfig = field(default_factory=ClassicalConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     seed: int = 0
@@ -110,12 +113,21 @@ class Perception:
                 raise ConfigError("the onnx detector needs a model session and its card")
             self._onnx = OnnxLaneDetector(session, card, self.config.batch_size)
         else:
-            self._classical = ClassicalDetector(camera, replace(self.config.classical, roi=self.config.roi))
+            classical = replace(self.config.classical, roi=self.config.roi, luma_levels=self.config.luma_levels)
+            self._classical = ClassicalDetector(camera, classical)
 
     # ------------------------------------------------------------------ frames
+    @property
+    def takes_luma(self) -> bool:
+        """Whether single-channel luma frames will do (the classical detector reads brightness only):
+        a video source can then skip the decoder's colour conversion."""
+        return self._classical is not None
+
     def _check(self, image: Image) -> None:
-        if image.ndim != 3 or image.shape[2] != 3:
-            raise ConfigError(f"expected a BGR frame, got an array of shape {image.shape}")
+        luma = image.ndim == 2 and self.takes_luma
+        if not luma and (image.ndim != 3 or image.shape[2] != 3):
+            need = "a BGR or a luma frame" if self.takes_luma else "a BGR frame"
+            raise ConfigError(f"expected {need}, got an array of shape {image.shape}")
         if image.shape[:2] != (self.camera.height, self.camera.width):
             raise ConfigError(
                 f"frame is {image.shape[1]}x{image.shape[0]} px but the camera file describes "

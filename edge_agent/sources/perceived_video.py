@@ -41,12 +41,10 @@ class VideoPerception:
     """
 
     def __init__(self, video: Path, camera: CameraModel) -> None:
-        from edge_agent.pipeline.perception import Perception
         from edge_agent.sources.video import VideoSource
 
         self._video = VideoSource(video, camera)
         self._camera = camera
-        self._perception_cls = Perception
         self._path = video
         count = self._video.frame_count
         self._n = count if count is not None else sum(1 for _ in self._video)
@@ -68,8 +66,11 @@ class VideoPerception:
 
     def _open(self, start: int) -> None:
         warm = max(0, start - WARMUP_FRAMES)
-        frames = ((i, t, img) for i, t, img in self._video.frames() if i >= warm)
-        self._iter = self._perception_cls(self._camera).run(frames)
+        from edge_agent.pipeline.perception import Perception, PerceptionConfig
+
+        perception = Perception(self._camera, PerceptionConfig(luma_levels=self._video.luma_levels))
+        # The classical detector reads brightness only: the decoder's luma plane, without colour conversion.
+        self._iter = perception.run(self._video.frames(warm, luma=perception.takes_luma))
         self._next = warm
         self._last = None
 

@@ -7,6 +7,12 @@
 - The stream ends when reads keep failing (``end_failures`` in a row).  If that happens well before
   the container's frame count, the file is truncated: SourceError, after the good frames were given.
 - With a camera, frames of another size than the camera file describes are a SourceError.
+- ``luma=True`` gives single-channel brightness frames instead of BGR.  Where the decoder's own luma
+  plane can be had (planar YUV, as nearly every camera and encoder writes), it is taken as decoded and
+  the colour conversion, a quarter or more of the decoding time of a large frame, is skipped; its
+  black and white levels are in ``luma_levels`` (16..235 for studio-range video).  Whether the plane is
+  luma is not taken on trust: the first frame is decoded both ways and the plane must match the BGR
+  frame's brightness.  Otherwise each BGR frame is converted (levels 0..255).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import numpy.typing as npt
 
 from edge_agent.errors import SourceError
 from edge_agent.geo.camera import CameraModel
+from edge_agent.pipeline.birdseye import FULL_RANGE
 
 Image = npt.NDArray[np.uint8]
 
@@ -57,16 +64,34 @@ class VideoSource:
             )
         self.skipped = 0
         self.frames_read = 0
+        self._probed = False
+        self._plane_levels: tuple[int, int] | None = None  # None: the decoder's first plane is not luma
+
+    @property
+    def luma_levels(self) -> tuple[int, int]:
+        """Black and white of the frames ``read(luma=True)`` gives (0..255 when they are converted from BGR)."""
+        levels = self._native_luma()
+        return levels if levels is not None else FULL_RANGE
+
+    def _native_luma(self) -> tuple[int, int] | None:
+        if not self._probed:
+            self._plane_levels = _probe_luma_plane(self.path, (self.height, self.width))
+            self._probed = True
+        return self._plane_levels
 
     def __iter__(self) -> Iterator[tuple[int, Image]]:
         return self.read(0)
 
-    def read(self, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, Image]]:
-        """Frames ``start..stop-1`` (indices as in a full read).  Earlier frames are decoded and dropped
-        (``grab``), which is exact in every container, unlike seeking."""
+    def read(self, start: int = 0, stop: int | None = None, *, luma: bool = False) -> Iterator[tuple[int, Image]]:
+        """Frames ``start..stop-1`` (indices as in a full read), BGR or (``luma``) brightness.  Earlier
+        frames are decoded and dropped (``grab``), which is exact in every container, unlike seeking."""
+        native = luma and self._native_luma() is not None
+        convert = luma and not native
         cap = cv2.VideoCapture(str(self.path))
         if not cap.isOpened():
             raise SourceError(f"video {self.path}: cannot be opened")
+        if native:
+            cap.set(cv2.CAP_PROP_CONVERT_RGB, 0.0)
         self.skipped = 0
         self.frames_read = 0
         index = 0
@@ -93,11 +118,13 @@ class VideoSource:
                 self.skipped += failures
                 index += failures
                 failures = 0
-                if frame.shape[:2] != (self.height, self.width):
+                if frame.shape[:2] != (self.height, self.width) or (native and frame.ndim != 2):
                     self.skipped += 1
                     index += 1
                     continue
                 self.frames_read += 1
+                if convert:
+                    frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
                 yield index, np.asarray(frame, dtype=np.uint8)
                 index += 1
         finally:
@@ -114,7 +141,47 @@ class VideoSource:
                 f"video {self.path} is truncated or damaged: decoding stopped after frame {seen} of {self.frame_count}"
             )
 
-    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, float, Image]]:
-        """``(frame_index, t_seconds, image_bgr)`` with t = index / fps, the input of perception."""
-        for index, image in self.read(start, stop):
+    def frames(
+        self, start: int = 0, stop: int | None = None, *, luma: bool = False
+    ) -> Iterator[tuple[int, float, Image]]:
+        """``(frame_index, t_seconds, image)`` with t = index / fps, the input of perception."""
+        for index, image in self.read(start, stop, luma=luma):
             yield index, index / self.fps, image
+
+
+# Studio-range (BT.601/709 "limited") and full-range ("JPEG") luma: the decoder's plane is one of these.
+_STANDARD_LEVELS = ((16, 235), FULL_RANGE)
+
+
+def _probe_luma_plane(path: Path, shape: tuple[int, int]) -> tuple[int, int] | None:
+    """The black and white levels of the decoder's unconverted first plane, if it is the luma of the
+    frame; None if it is not (packed RGB, palette, an unknown layout) or cannot be read.
+
+    OpenCV hands over the first plane of a format it does not convert as an 8-bit image; the plane is
+    accepted as luma when the BGR frame's brightness is an affine function of it (to a grey level)."""
+    bgr_cap, raw_cap = cv2.VideoCapture(str(path)), cv2.VideoCapture(str(path))
+    # OpenCV warns, once per process, that it hands over a YUV plane unconverted: that is what is wanted.
+    log_level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    try:
+        raw_cap.set(cv2.CAP_PROP_CONVERT_RGB, 0.0)
+        ok_bgr, bgr = bgr_cap.read()
+        ok_raw, raw = raw_cap.read()
+    finally:
+        cv2.utils.logging.setLogLevel(log_level)
+        bgr_cap.release()
+        raw_cap.release()
+    if not (ok_bgr and ok_raw) or raw.ndim != 2 or raw.shape != shape or raw.dtype != np.uint8:
+        return None
+    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[::4, ::4].ravel().astype(np.float64)
+    plane = raw[::4, ::4].ravel().astype(np.float64)
+    if np.ptp(plane) < 32:  # a flat frame cannot tell the levels
+        return None
+    gain, offset = np.polyfit(plane, grey, 1)
+    if not np.sqrt(np.mean((gain * plane + offset - grey) ** 2)) < 1.5 or not 0.8 < gain < 1.4:
+        return None
+    black, white = -offset / gain, (255.0 - offset) / gain
+    for levels in _STANDARD_LEVELS:
+        if abs(black - levels[0]) < 4 and abs(white - levels[1]) < 4:
+            return levels
+    return None

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge_agent.errors import ModelError
+from edge_agent.errors import ConfigError, ModelError
 from edge_agent.pipeline.onnx.card import ModelCard
 from edge_agent.pipeline.onnx.detector import OnnxLaneDetector
 from edge_agent.pipeline.onnx.preprocess import input_geometry, preprocess
@@ -241,3 +241,6 @@ def test_model_lanes_become_tracked_vehicle_frame_boundaries(tmp_path: Path):
     np.testing.assert_allclose([b.boundary.c for b in last], [1.825, -1.825], atol=0.03)
     # five hits in the last five frames: the track confidence is the model score
     assert all(b.boundary.confidence == pytest.approx(0.9, abs=0.01) for b in last)
+    assert not perception.takes_luma  # a model reads colour: a luma frame is refused
+    with pytest.raises(ConfigError, match="expected a BGR frame"):
+        perception.step(6, 0.2, np.zeros((cam.height, cam.width), np.uint8))

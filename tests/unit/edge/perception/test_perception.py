@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from edge_agent.errors import ConfigError
+from edge_agent.pipeline.birdseye import GroundGrid, Roi
 from edge_agent.pipeline.perception import Perception, PerceptionConfig
 from tests.unit.edge.perception.synthetic_road import SMALL_CAMERA, Road, four_lines, render
 
@@ -34,6 +36,28 @@ def test_batches_give_the_same_results_as_single_frames():
     one = list(Perception(SMALL_CAMERA).run(frames))
     three = list(Perception(SMALL_CAMERA, PerceptionConfig(batch_size=3)).run(frames))
     assert one == three
+
+
+def test_studio_range_luma_frames_give_what_bgr_frames_give():
+    # What VideoSource(luma=True) yields from an MPEG video: the decoder's Y plane, black 16, white 235.
+    frames = list(_frames(12))
+    luma = [
+        (i, t, np.round(16 + cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) * (219 / 255)).astype(np.uint8))
+        for i, t, img in frames
+    ]
+    from_bgr = list(Perception(SMALL_CAMERA).run(frames))[-1].boundaries
+    perception = Perception(SMALL_CAMERA, PerceptionConfig(luma_levels=(16, 235)))
+    assert perception.takes_luma
+    from_luma = list(perception.run(luma))[-1].boundaries
+    assert [b.slot for b in from_luma] == [b.slot for b in from_bgr] == [-2, -1, 1, 2]
+    for a, b in zip(from_luma, from_bgr, strict=True):
+        assert a.boundary.c == pytest.approx(b.boundary.c, abs=0.01)
+        assert a.boundary.confidence == pytest.approx(b.boundary.confidence, abs=0.02)
+    # Read as full-range luma, the same frames lose contrast: the levels are not ignored.
+    assert (
+        GroundGrid.build(SMALL_CAMERA, Roi()).sample(luma[0][2], (16, 235)).max()
+        > GroundGrid.build(SMALL_CAMERA, Roi()).sample(luma[0][2]).max()
+    )
 
 
 def test_threshold_one_reports_nothing():

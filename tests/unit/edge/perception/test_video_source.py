@@ -87,3 +87,46 @@ def test_a_range_of_frames(tmp_path: Path):
     assert got[0][1] == pytest.approx(5 / 30)
     full = dict(source)
     np.testing.assert_array_equal(got[2][2], full[7])
+
+
+def _textured(path: Path, fourcc: str, n: int = 6) -> Path:
+    """Frames with every grey level and colour, so that the luma plane's levels can be told."""
+    rng = np.random.default_rng(3)
+    base = cv2.normalize(
+        cv2.GaussianBlur(rng.integers(0, 256, (SIZE[1], SIZE[0], 3), np.uint8), (9, 9), 0),
+        None,
+        0,
+        255,
+        cv2.NORM_MINMAX,
+    )
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*fourcc), 30.0, SIZE)
+    assert writer.isOpened()
+    for i in range(n):
+        writer.write(np.roll(base, 4 * i, axis=1))
+    writer.release()
+    return path
+
+
+@pytest.mark.parametrize(("fourcc", "name", "levels"), [("mp4v", "y.mp4", (16, 235)), ("MJPG", "y.avi", (0, 255))])
+def test_luma_frames_are_the_decoders_own_plane_with_its_levels(tmp_path: Path, fourcc: str, name: str, levels):
+    source = VideoSource(_textured(tmp_path / name, fourcc))
+    assert source.luma_levels == levels  # studio-range MPEG-4, full-range motion JPEG
+    bgr = [img for _, _, img in source.frames()]
+    luma = [img for _, _, img in source.frames(luma=True)]
+    assert len(luma) == len(bgr) == 6 and luma[0].shape == (SIZE[1], SIZE[0]) and luma[0].dtype == np.uint8
+    black, white = levels
+    for y, frame in zip(luma, bgr, strict=True):
+        stretched = (y.astype(float) - black) * 255.0 / (white - black)
+        grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY).astype(float)
+        assert np.abs(stretched - grey).mean() < 2.0  # the same brightness, to the decoder's rounding
+        assert np.corrcoef(stretched.ravel(), grey.ravel())[0, 1] > 0.99
+
+
+def test_a_plane_that_is_not_luma_is_converted_from_bgr(tmp_path: Path):
+    # PNG-coded video decodes to packed RGB: OpenCV would hand over interleaved bytes as "the plane".
+    path = _textured(tmp_path / "rgb.avi", "png ")
+    source = VideoSource(path)
+    assert source.luma_levels == (0, 255)
+    luma = [img for _, _, img in source.frames(luma=True)]
+    bgr = [img for _, _, img in source.frames()]
+    assert all(np.array_equal(y, cv2.cvtColor(b, cv2.COLOR_BGR2GRAY)) for y, b in zip(luma, bgr, strict=True))
