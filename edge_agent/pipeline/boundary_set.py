@@ -10,6 +10,13 @@
   boundaries, whose own curvature is poorly determined.
 - **Heading agreement.** Lane boundaries are parallel and the car drives along them, so one whose
   heading is far from the others' (a seam or crack across the lanes) loses confidence.
+- **Lane grid.** Where two or more confident boundaries fix the lane width, a boundary that sits a
+  whole lane or two from the nearest of them, parallel to it, is where a boundary is expected: that
+  is evidence beside its own paint (a worn or far line that is short of paint but in its place).
+  It counts as an independent detection of confidence ``grid_weight``: ``1 − (1 − c)(1 − 0.5)``, so
+  0.5 becomes 0.75 and below 0.5 it cannot reach the default threshold.  A vehicle or shadow edge
+  lies anywhere across a lane, rarely on its grid; a single confident boundary does not fix a width
+  (the cameras of datasets are guessed, so metres are only roughly metres), and gives no support.
 - **Confidence** (0..1) grows with the length of road that has paint on the boundary, with a scale
   ``evidence_length`` (a 3 m dash alone gives 0.45 at the default 5 m; 7 m of paint gives 0.75, the
   default detection threshold), and falls with the inlier scatter measured in each point's
@@ -41,6 +48,10 @@ class BoundarySetConfig:
     shared_tolerance: float = 0.04  # m of extra RMS a boundary accepts from the shared shape
     heading_free: float = 0.08  # heading difference from the road's (rad, 4.6°) that costs no confidence
     heading_sigma: float = 0.03  # beyond it, the confidence falls as a Gaussian of this width
+    grid_anchor: float = 0.75  # confidence of the boundaries that fix the lane grid
+    grid_tolerance: float = 0.12  # off the grid by at most this fraction of the lane width
+    grid_heading: float = 0.05  # rad: parallel to the nearest anchor within this
+    grid_weight: float = 0.5  # the confidence that being on the grid lends (0: off)
 
 
 @dataclass(frozen=True)
@@ -51,6 +62,7 @@ class Fitted:
     support: PointSet
     cap: float = 1.0  # the most confidence the way it was found allows (see fill_in)
     agreement: float = 1.0  # factor for how well its heading agrees with the others' (heading_agreement)
+    grid: float = 0.0  # confidence lent by the lane grid of the other boundaries (lane_grid_support)
 
     @cached_property
     def x_min(self) -> float:
@@ -162,6 +174,56 @@ def heading_agreement(
     return out
 
 
+def lane_grid_support(
+    fits: list[Fitted],
+    config: BoundarySetConfig,
+    sigma: FloatArray | None = None,
+    reference: list[Fitted] | None = None,
+) -> list[Fitted]:
+    """Each boundary with the support of the lane grid that the confident *other* boundaries fix.
+
+    The anchors are the boundaries of ``reference`` (default ``fits``) whose own confidence (without
+    any grid support: support does not chain) reaches ``grid_anchor``.  Boundaries of the sensitive pass
+    (:mod:`edge_agent.pipeline.fill_in`) get none.  See the module docstring."""
+    reference = fits if reference is None else reference
+    anchors = [f for f in reference if confidence(f, config, sigma) >= config.grid_anchor]
+    if len(anchors) < 2 or config.grid_weight <= 0.0:
+        return fits
+    # A boundary of the sensitive pass (capped) was looked for where the grid predicts one: the grid is
+    # already why it was found, and must not be counted twice.
+    return [
+        replace(fit, grid=config.grid_weight)
+        if fit.cap >= 1.0 and _on_lane_grid(fit, [a for a in anchors if a is not fit], config)
+        else fit
+        for fit in fits
+    ]
+
+
+def _on_lane_grid(fit: Fitted, anchors: list[Fitted], config: BoundarySetConfig) -> bool:
+    if len(anchors) < 2:
+        return False
+    x = np.array([0.5 * (fit.x_min + fit.x_max)])  # where the boundary has its paint
+    lateral = np.array([float(a.lateral(x)[0]) for a in anchors])
+    spacing = np.diff(np.sort(lateral))
+    spacing = spacing[spacing >= config.min_separation]
+    if not len(spacing):
+        return False
+    # Anchors two lanes apart (a boundary between them unseen) count the lane width twice.
+    width = float(np.median(spacing / np.maximum(1.0, np.round(spacing / spacing.min()))))
+    offsets = float(fit.lateral(x)[0]) - lateral
+    nearest = int(np.argmin(np.abs(offsets)))
+    lanes = max(1, round(abs(offsets[nearest]) / width))
+    return (
+        lanes <= 2
+        and abs(abs(offsets[nearest]) - lanes * width) <= config.grid_tolerance * width
+        and abs(_heading_at(fit, x[0]) - _heading_at(anchors[nearest], x[0])) <= config.grid_heading
+    )
+
+
+def _heading_at(fit: Fitted, x: float) -> float:
+    return float(2.0 * fit.params[0] * x + fit.params[1])
+
+
 def row_sigma(lateral_resolution: FloatArray, config: BoundarySetConfig) -> FloatArray:
     """Localisation noise of a point per grid row: the fine-resolution floor and one pixel's width, combined."""
     return np.asarray(np.hypot(config.point_sigma, lateral_resolution))
@@ -177,7 +239,8 @@ def normalised_rms(fit: Fitted, sigma: FloatArray | None, config: BoundarySetCon
 def confidence(fit: Fitted, config: BoundarySetConfig, sigma: FloatArray | None = None) -> float:
     evidence = 1.0 - math.exp(-fit.covered_length() / config.evidence_length)
     scatter = math.exp(-((normalised_rms(fit, sigma, config) / config.scatter_scale) ** 2))
-    return float(np.clip(min(evidence * scatter, fit.cap) * fit.agreement, 0.0, 1.0))
+    own = min(evidence * scatter, fit.cap) * fit.agreement
+    return float(np.clip(1.0 - (1.0 - own) * (1.0 - fit.grid), 0.0, 1.0))
 
 
 def to_boundaries(

@@ -20,6 +20,7 @@ from edge_agent.pipeline.boundary_set import (
     confidence,
     conflicts,
     heading_agreement,
+    lane_grid_support,
     refit_shared_shape,
     row_sigma,
     select_plausible,
@@ -143,7 +144,8 @@ class ClassicalDetector:
         fits = refit_shared_shape(fits, self.config.boundary_set, curvature_weight(self.config.fit))
         if self.config.fill_in.enabled and self._last_ridge is not None:
             fits = self._fill_in(fits, known)
-        return heading_agreement(fits, self.config.boundary_set, [*known, *fits])
+        fits = heading_agreement(fits, self.config.boundary_set, [*known, *fits])
+        return lane_grid_support(fits, self.config.boundary_set, self.row_sigma, [*known, *fits])
 
     def _fill_in(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
         """The sensitive pass around the reliable boundaries; what it finds replaces weak ones it overlaps."""

@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from edge_agent.pipeline.birdseye import GroundGrid, Roi
-from edge_agent.pipeline.boundary_set import BoundarySetConfig, Fitted, confidence, heading_agreement, row_sigma
+from edge_agent.pipeline.boundary_set import (
+    BoundarySetConfig,
+    Fitted,
+    confidence,
+    heading_agreement,
+    lane_grid_support,
+    row_sigma,
+)
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.fill_in import FillInConfig, Response, lane_width, line_profile, predicted_offsets
 from edge_agent.pipeline.guided import guided_fit_supported
@@ -123,3 +131,30 @@ def test_guided_refit_returns_the_points_of_each_boundary():
         assert len(support) == boundary.n_inliers
         assert np.all(np.abs(support.y - boundary.lateral(support.x)) < 0.25)
         assert params[2] == boundary.c
+
+
+def _dash(b: float, c: float, length: float = 4.0) -> Fitted:
+    """A short boundary: ``length`` m of paint at 20 m, its own confidence about 1 − exp(−length / 5)."""
+    x = np.linspace(20.0, 20.0 + length, 20)
+    return Fitted(np.array([0.0, b, c]), PointSet(x, b * x + c, np.full(20, length / 20), np.arange(20)))
+
+
+def test_a_short_boundary_on_the_lane_grid_of_confident_ones_gains_confidence():
+    config = BoundarySetConfig()
+    anchors = [_fitted(0.01, 5.4), _fitted(0.01, 1.8)]  # 35 m of paint each: one lane, 3.6 m
+    on_grid = _dash(0.01, -1.8)  # one lane to the right of the nearer anchor
+    two_lanes = _dash(0.01, -5.4)
+    off_grid = _dash(0.01, -0.1)  # half a lane off: a vehicle's or a shadow's edge
+    across = _dash(0.07, -1.8)  # in its place, but not parallel
+    fits = [*anchors, on_grid, two_lanes, off_grid, across]
+    own = confidence(on_grid, config)
+    assert 0.5 < own < 0.6
+    supported = lane_grid_support(fits, config)
+    grids = [f.grid for f in supported]
+    assert grids[2:] == [0.5, 0.5, 0.0, 0.0]
+    assert confidence(supported[2], config) == pytest.approx(1 - (1 - own) * 0.5)  # 0.5 → 0.75
+    assert confidence(supported[2], config) >= 0.75 > confidence(supported[4], config)
+    # One confident boundary fixes no lane width: nothing is supported, and support does not chain.
+    alone = lane_grid_support([anchors[1], on_grid, _dash(0.01, -5.4)], config)
+    assert [f.grid for f in alone] == [0.0, 0.0, 0.0]
+    assert [f.grid for f in lane_grid_support(fits, BoundarySetConfig(grid_weight=0.0))] == [0.0] * 6

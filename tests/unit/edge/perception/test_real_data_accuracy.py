@@ -118,7 +118,7 @@ def test_tusimple_frames(data_dir):
     loose = tusimple_score(data_dir, 0.5)
     for name, r in (("0.75", strict), ("0.5", loose)):
         print(f"TuSimple (6 frames, threshold {name}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}")
-    assert strict.accuracy >= 0.46 and strict.fp <= 0.05
+    assert strict.accuracy >= 0.56 and strict.fp <= 0.05
     assert loose.accuracy >= 0.68 and loose.fn <= 0.36
 
 
@@ -130,7 +130,7 @@ def test_development_frames(data_dir):
         print(
             f"TuSimple dev (lanenet, 3 frames, threshold {name}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}"
         )
-    assert strict.accuracy >= 0.52 and loose.accuracy >= 0.73
+    assert strict.accuracy >= 0.58 and loose.accuracy >= 0.73
 
 
 def test_dataset_cameras_agree_with_the_labels_vanishing_point(data_dir):
