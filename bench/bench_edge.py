@@ -7,7 +7,8 @@ Simulates one drive of the built-in (default) scenario (or uses ``--sim DIR``), 
   JSON form of the same simplified vertices and of the smoothed lines before simplification (the
   baseline), with the largest deviation simplification + quantisation cost (metres);
 - processing time of the recording as a ratio to its duration, beside the time that only decoding
-  its video takes (the floor set by the decoder).
+  its video takes: to BGR frames, and to the luma plane that processing reads (the floor set by the
+  decoder).
 
 Usage: ``python -m bench.bench_edge [--sim DIR] [--scale 1.0] [--json]``.  Run sparingly (2 cores).
 """
@@ -30,11 +31,12 @@ def _simulate(out: Path, scale: float) -> Path:
     return out
 
 
-def _decode_seconds(video: Path) -> float:
+def _decode_seconds(video: Path, luma: bool = False) -> float:
     from edge_agent.sources.video import VideoSource
 
+    source = VideoSource(video)
     t0 = time.perf_counter()
-    for _ in VideoSource(video):
+    for _ in source.read(luma=luma):
         pass
     return time.perf_counter() - t0
 
@@ -59,6 +61,7 @@ def measure(sim: Path) -> dict[str, float | int]:
         body_bytes += sum(len(u.to_json_bytes()) for u in chunk.uploads)
     elapsed = time.perf_counter() - t0
     decode = _decode_seconds(drive / "video.mp4")
+    decode_luma = _decode_seconds(drive / "video.mp4", luma=True)
     per = stats.length_m / 1000.0  # boundary-kilometres: each uploaded boundary polyline's length
     return {
         "drive_duration_s": float(truth["duration_s"]),
@@ -76,6 +79,7 @@ def measure(sim: Path) -> dict[str, float | int]:
         "decode_only_s": decode,
         "processing_to_duration": elapsed / float(truth["duration_s"]),
         "decode_to_duration": decode / float(truth["duration_s"]),
+        "decode_luma_to_duration": decode_luma / float(truth["duration_s"]),
     }
 
 
@@ -140,7 +144,8 @@ def main() -> None:
     print(f"  vertices per km per boundary    {result['vertices_per_km_per_boundary']:10.1f}")
     print(f"  max deviation from the smoothed line: {100 * result['max_deviation_m']:.2f} cm")
     print(f"processing {result['processing_s']:.1f} s = {result['processing_to_duration']:.2f} x the drive's duration "
-          f"(decoding the video alone: {result['decode_to_duration']:.2f} x)")  # fmt: skip
+          f"(decoding the video alone: {result['decode_to_duration']:.2f} x to BGR, "
+          f"{result['decode_luma_to_duration']:.2f} x to luma)")  # fmt: skip
 
 
 if __name__ == "__main__":

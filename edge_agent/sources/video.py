@@ -108,8 +108,8 @@ class VideoSource:
                 index += 1  # a frame that fails to decode still takes its place in the stream
             failures = 0
             while stop is None or index < stop:
-                ok, frame = cap.read()
-                if not ok:
+                ok, frame = _read_plane(cap) if native else cap.read()
+                if not ok or frame is None:
                     failures += 1
                     if failures >= self.end_failures:
                         break
@@ -153,6 +153,18 @@ class VideoSource:
 _STANDARD_LEVELS = ((16, 235), FULL_RANGE)
 
 
+def _read_plane(cap: cv2.VideoCapture) -> tuple[bool, Image | None]:
+    """``cap.read()`` of an unconverted capture, without OpenCV's warning that it hands over a YUV plane
+    unconverted (that is what was asked for).  The warning is "reported once", but only once it has been
+    shown, so it is held back on every read, not just the first."""
+    level = cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    try:
+        ok, frame = cap.read()
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+    return (True, np.asarray(frame, dtype=np.uint8)) if ok and frame is not None else (False, None)
+
+
 def _probe_luma_plane(path: Path, shape: tuple[int, int]) -> tuple[int, int] | None:
     """The black and white levels of the decoder's unconverted first plane, if it is the luma of the
     frame; None if it is not (packed RGB, palette, an unknown layout) or cannot be read.
@@ -160,18 +172,14 @@ def _probe_luma_plane(path: Path, shape: tuple[int, int]) -> tuple[int, int] | N
     OpenCV hands over the first plane of a format it does not convert as an 8-bit image; the plane is
     accepted as luma when the BGR frame's brightness is an affine function of it (to a grey level)."""
     bgr_cap, raw_cap = cv2.VideoCapture(str(path)), cv2.VideoCapture(str(path))
-    # OpenCV warns, once per process, that it hands over a YUV plane unconverted: that is what is wanted.
-    log_level = cv2.utils.logging.getLogLevel()
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
     try:
         raw_cap.set(cv2.CAP_PROP_CONVERT_RGB, 0.0)
         ok_bgr, bgr = bgr_cap.read()
-        ok_raw, raw = raw_cap.read()
+        ok_raw, raw = _read_plane(raw_cap)
     finally:
-        cv2.utils.logging.setLogLevel(log_level)
         bgr_cap.release()
         raw_cap.release()
-    if not (ok_bgr and ok_raw) or raw.ndim != 2 or raw.shape != shape or raw.dtype != np.uint8:
+    if not (ok_bgr and ok_raw) or raw is None or raw.ndim != 2 or raw.shape != shape or raw.dtype != np.uint8:
         return None
     grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[::4, ::4].ravel().astype(np.float64)
     plane = raw[::4, ::4].ravel().astype(np.float64)

@@ -130,3 +130,10 @@ def test_a_plane_that_is_not_luma_is_converted_from_bgr(tmp_path: Path):
     luma = [img for _, _, img in source.frames(luma=True)]
     bgr = [img for _, _, img in source.frames()]
     assert all(np.array_equal(y, cv2.cvtColor(b, cv2.COLOR_BGR2GRAY)) for y, b in zip(luma, bgr, strict=True))
+
+
+def test_reading_the_luma_plane_prints_no_opencv_warning(tmp_path: Path, capfd: pytest.CaptureFixture[str]):
+    # OpenCV warns that it hands a YUV plane over unconverted; asked for, it is not news to the user.
+    source = VideoSource(_textured(tmp_path / "q.mp4", "mp4v"))
+    assert len(list(source.frames(luma=True))) == 6 and source.luma_levels == (16, 235)
+    assert "unsupported picture format" not in capfd.readouterr().err
