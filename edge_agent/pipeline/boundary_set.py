@@ -17,6 +17,7 @@
   0.5 becomes 0.75 and below 0.5 it cannot reach the default threshold.  A vehicle or shadow edge
   lies anywhere across a lane, rarely on its grid; a single confident boundary does not fix a width
   (the cameras of datasets are guessed, so metres are only roughly metres), and gives no support.
+  Only boundaries below ``grid_anchor`` are judged: the anchors are confident already.
 - **Confidence** (0..1) grows with the length of road that has paint on the boundary, with a scale
   ``evidence_length`` (a 3 m dash alone gives 0.45 at the default 5 m; 7 m of paint gives 0.75, the
   default detection threshold), and falls with the inlier scatter measured in each point's
@@ -180,48 +181,66 @@ def lane_grid_support(
     sigma: FloatArray | None = None,
     reference: list[Fitted] | None = None,
 ) -> list[Fitted]:
-    """Each boundary with the support of the lane grid that the confident *other* boundaries fix.
+    """Each boundary that is not confident on its own with the support of the lane grid that the
+    confident boundaries fix.
 
-    The anchors are the boundaries of ``reference`` (default ``fits``) whose own confidence (without
-    any grid support: support does not chain) reaches ``grid_anchor``.  Boundaries of the sensitive pass
-    (:mod:`edge_agent.pipeline.fill_in`) get none.  See the module docstring."""
+    The anchors are the boundaries of ``reference`` (default ``fits``) whose own confidence reaches
+    ``grid_anchor``; they are confident already and get no support, and support does not chain.
+    Boundaries of the sensitive pass (:mod:`edge_agent.pipeline.fill_in`) get none either.  See the
+    module docstring."""
     reference = fits if reference is None else reference
-    anchors = [f for f in reference if confidence(f, config, sigma) >= config.grid_anchor]
-    if len(anchors) < 2 or config.grid_weight <= 0.0:
+    if config.grid_weight <= 0.0 or not fits:
         return fits
+    anchors = [f for f in reference if confidence(f, config, sigma) >= config.grid_anchor]
+    if len(anchors) < 2:
+        return fits
+    # The anchors first, then the boundaries that are not among them (only those are judged).
+    extra = [f for f in fits if not any(f is a for a in anchors)]
+    every = [*anchors, *extra]
+    params = np.array([f.params for f in every])
+    x_mid = np.array([0.5 * (f.x_min + f.x_max) for f in every])
+    on = on_lane_grid(params, x_mid, np.arange(len(every)) < len(anchors), config)
+    supported = {id(f) for f, ok in zip(every, on.tolist(), strict=True) if ok}
     # A boundary of the sensitive pass (capped) was looked for where the grid predicts one: the grid is
     # already why it was found, and must not be counted twice.
-    return [
-        replace(fit, grid=config.grid_weight)
-        if fit.cap >= 1.0 and _on_lane_grid(fit, [a for a in anchors if a is not fit], config)
-        else fit
-        for fit in fits
-    ]
+    return [replace(f, grid=config.grid_weight) if id(f) in supported and f.cap >= 1.0 else f for f in fits]
 
 
-def _on_lane_grid(fit: Fitted, anchors: list[Fitted], config: BoundarySetConfig) -> bool:
-    if len(anchors) < 2:
-        return False
-    x = np.array([0.5 * (fit.x_min + fit.x_max)])  # where the boundary has its paint
-    lateral = np.array([float(a.lateral(x)[0]) for a in anchors])
-    spacing = np.diff(np.sort(lateral))
-    spacing = spacing[spacing >= config.min_separation]
-    if not len(spacing):
-        return False
-    # Anchors two lanes apart (a boundary between them unseen) count the lane width twice.
-    width = float(np.median(spacing / np.maximum(1.0, np.round(spacing / spacing.min()))))
-    offsets = float(fit.lateral(x)[0]) - lateral
-    nearest = int(np.argmin(np.abs(offsets)))
-    lanes = max(1, round(abs(offsets[nearest]) / width))
-    return (
-        lanes <= 2
-        and abs(abs(offsets[nearest]) - lanes * width) <= config.grid_tolerance * width
-        and abs(_heading_at(fit, x[0]) - _heading_at(anchors[nearest], x[0])) <= config.grid_heading
-    )
+def on_lane_grid(
+    params: FloatArray, x_mid: FloatArray, anchor: npt.NDArray[np.bool_], config: BoundarySetConfig
+) -> npt.NDArray[np.bool_]:
+    """Which of the boundaries that are not anchors (rows ``[A, B, C]`` of ``params``) sit on the lane
+    grid of the anchors.
 
-
-def _heading_at(fit: Fitted, x: float) -> float:
-    return float(2.0 * fit.params[0] * x + fit.params[1])
+    Judged at each boundary's ``x_mid`` (the middle of its paint): the anchors' spacing there fixes the
+    lane width (anchors two lanes apart count it twice); the boundary must be one or two widths from
+    the nearest anchor, within ``grid_tolerance`` of a width, and parallel to it within
+    ``grid_heading``.  Anchors are confident already and are not judged, so the usual video frame, all
+    of whose boundaries are confident, costs nothing here.
+    """
+    out = np.zeros(len(params), dtype=bool)
+    if int(anchor.sum()) < 2:
+        return out
+    fixed = params[anchor]
+    for i in np.flatnonzero(~anchor).tolist():
+        x = float(x_mid[i])
+        lateral = (fixed[:, 0] * x + fixed[:, 1]) * x + fixed[:, 2]
+        spacing = np.diff(np.sort(lateral))
+        spacing = spacing[spacing >= config.min_separation]
+        if not len(spacing):
+            continue
+        width = float(np.median(spacing / np.maximum(1.0, np.round(spacing / spacing.min()))))
+        offsets = float((params[i, 0] * x + params[i, 1]) * x + params[i, 2]) - lateral
+        nearest = int(np.argmin(np.abs(offsets)))
+        distance = abs(float(offsets[nearest]))
+        lanes = max(1, round(distance / width))
+        heading = 2.0 * x * params[:, 0] + params[:, 1]
+        out[i] = (
+            lanes <= 2
+            and abs(distance - lanes * width) <= config.grid_tolerance * width
+            and abs(float(heading[i]) - float((2.0 * x * fixed[:, 0] + fixed[:, 1])[nearest])) <= config.grid_heading
+        )
+    return out
 
 
 def row_sigma(lateral_resolution: FloatArray, config: BoundarySetConfig) -> FloatArray:

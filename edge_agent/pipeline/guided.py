@@ -7,8 +7,8 @@ approximate boundary width are dropped, and it is refitted once more: the inlier
 with the prediction as its hypothesis.  All boundaries are solved at once with batched normal
 equations, and their extent, strength, scatter and confidence are computed for all of them at once
 too (the same definitions as :mod:`edge_agent.pipeline.boundary_set`), so the cost is a handful of
-array operations whatever the number of boundaries.  The line type is left ``unknown``: the
-tracker takes it from the full searches.
+array operations whatever the number of boundaries, the lane-grid support of the confidence
+included.  The line type is left ``unknown``: the tracker takes it from the full searches.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from edge_agent.pipeline.boundary_set import BoundarySetConfig
+from edge_agent.pipeline.boundary_set import BoundarySetConfig, on_lane_grid
 from edge_agent.pipeline.parabola import FitConfig, PointSet
 from edge_agent.pipeline.types import ParabolicBoundary
 
@@ -176,6 +176,9 @@ def _measure(
         & (extent >= config.min_extent)
     )
     conf = np.clip(evidence * np.exp(-((rms / quality.scatter_scale) ** 2)), 0.0, 1.0)
+    if quality.grid_weight > 0.0:  # the lane grid of the confident refits, as a full search judges it
+        on = on_lane_grid(params, 0.5 * (x_min + x_max), ok & (conf >= quality.grid_anchor), quality)
+        conf = np.where(on & ok, 1.0 - (1.0 - conf) * (1.0 - quality.grid_weight), conf)
     table = np.column_stack(
         [params[:, 2], params[:, 1], params[:, 0], x_min, x_max, strength, conf, counts, np.full(len(params), np.nan)]
     )

@@ -158,3 +158,20 @@ def test_a_short_boundary_on_the_lane_grid_of_confident_ones_gains_confidence():
     alone = lane_grid_support([anchors[1], on_grid, _dash(0.01, -5.4)], config)
     assert [f.grid for f in alone] == [0.0, 0.0, 0.0]
     assert [f.grid for f in lane_grid_support(fits, BoundarySetConfig(grid_weight=0.0))] == [0.0] * 6
+
+
+def test_guided_refits_are_judged_on_the_lane_grid_as_a_full_search_judges_them():
+    # In video, a boundary between full searches is a guided refit: the grid must support it there too,
+    # or a faint line on the grid would pass the threshold once every ten frames and never be confirmed.
+    lines = [_fitted(0.01, 5.4), _fitted(0.01, 1.8), _dash(0.01, -1.8, 6.0), _dash(0.01, -0.1, 6.0)]  # 5 m at least
+    pts = PointSet(*(np.concatenate([getattr(f.support, k) for f in lines]) for k in ("x", "y", "length", "row")))
+    predicted = np.array([f.params for f in lines])
+    fitted = guided_fit_supported(pts, predicted, FitConfig(), 0.6, 10.0, BoundarySetConfig())
+    plain = guided_fit_supported(pts, predicted, FitConfig(), 0.6, 10.0, BoundarySetConfig(grid_weight=0.0))
+    assert len(fitted) == len(plain) == 4
+    conf = [b.confidence for b, _, _ in fitted]
+    own = [b.confidence for b, _, _ in plain]
+    assert own[2] < 0.75 <= conf[2] and conf[2] == pytest.approx(1 - (1 - own[2]) * 0.5)
+    assert conf[3] == own[3] < 0.75  # off the grid: nothing lent
+    full = lane_grid_support(lines, BoundarySetConfig())
+    assert [f.grid > 0 for f in full] == [c > o for c, o in zip(conf, own, strict=True)]
