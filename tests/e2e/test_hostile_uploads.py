@@ -12,6 +12,7 @@ import json
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime, timedelta
 from typing import Any
 
 import psycopg
@@ -50,6 +51,14 @@ def base() -> dict[str, Any]:
 
 def j(path: list[Any], value: Any) -> Callable[[], Req]:
     return lambda: Req(dumps(variant(base(), path, value)))
+
+
+def started_after_ended() -> Req:
+    # Relative to the base body's own times (an hour ago): a fixed date stops being "after" as days pass.
+    body = base()
+    ended = datetime.fromisoformat(body["ended_at"].replace("Z", "+00:00"))
+    body["started_at"] = (ended + timedelta(minutes=1)).isoformat().replace("+00:00", "Z")
+    return Req(dumps(body))
 
 
 def raw_json(text: str) -> Callable[[], Req]:
@@ -292,7 +301,7 @@ CASES: list[Case] = [
         "jump",
     ),
     Case("lane_id above lane_count", j(["lanes", 1, "lane_id"], 3), {422}, "lane_count"),
-    Case("started after ended", j(["started_at"], "2026-12-14T23:59:59Z"), {422}, "ended_at"),
+    Case("started after ended", started_after_ended, {422}, "ended_at"),
     Case("far future", j(["ended_at"], "2100-01-01T00:00:00Z"), {422}, "future"),
     Case("before 2000", j(["started_at"], "1999-12-31T23:59:59Z"), {422}, "2000"),
     Case("time_stamp in the future", j(["lanes", 0, "time_stamp"], 4_102_444_800_000), {422}, "future"),
