@@ -189,21 +189,22 @@ def lane_grid_support(
     Boundaries of the sensitive pass (:mod:`edge_agent.pipeline.fill_in`) get none either.  See the
     module docstring."""
     reference = fits if reference is None else reference
-    if config.grid_weight <= 0.0 or not fits:
+    if config.grid_weight <= 0.0:
         return fits
     anchors = [f for f in reference if confidence(f, config, sigma) >= config.grid_anchor]
-    if len(anchors) < 2:
-        return fits
-    # The anchors first, then the boundaries that are not among them (only those are judged).
-    extra = [f for f in fits if not any(f is a for a in anchors)]
-    every = [*anchors, *extra]
-    params = np.array([f.params for f in every])
-    x_mid = np.array([0.5 * (f.x_min + f.x_max) for f in every])
-    on = on_lane_grid(params, x_mid, np.arange(len(every)) < len(anchors), config)
-    supported = {id(f) for f, ok in zip(every, on.tolist(), strict=True) if ok}
     # A boundary of the sensitive pass (capped) was looked for where the grid predicts one: the grid is
     # already why it was found, and must not be counted twice.
-    return [replace(f, grid=config.grid_weight) if id(f) in supported and f.cap >= 1.0 else f for f in fits]
+    judged = [i for i, f in enumerate(fits) if f.cap >= 1.0 and confidence(f, config, sigma) < config.grid_anchor]
+    if len(anchors) < 2 or not judged:
+        return fits
+    every = [*anchors, *(fits[i] for i in judged)]
+    params = np.array([f.params for f in every])
+    x_mid = np.array([0.5 * (f.x_min + f.x_max) for f in every])
+    on = on_lane_grid(params, x_mid, np.arange(len(every)) < len(anchors), config)[len(anchors) :]
+    out = list(fits)
+    for i in np.asarray(judged)[on].tolist():
+        out[i] = replace(fits[i], grid=config.grid_weight)
+    return out
 
 
 def on_lane_grid(
@@ -234,11 +235,12 @@ def on_lane_grid(
         nearest = int(np.argmin(np.abs(offsets)))
         distance = abs(float(offsets[nearest]))
         lanes = max(1, round(distance / width))
-        heading = 2.0 * x * params[:, 0] + params[:, 1]
+        heading = 2.0 * x * params[i, 0] + params[i, 1]
+        anchor_heading = 2.0 * x * fixed[nearest, 0] + fixed[nearest, 1]
         out[i] = (
             lanes <= 2
             and abs(distance - lanes * width) <= config.grid_tolerance * width
-            and abs(float(heading[i]) - float((2.0 * x * fixed[:, 0] + fixed[:, 1])[nearest])) <= config.grid_heading
+            and abs(float(heading - anchor_heading)) <= config.grid_heading
         )
     return out
 

@@ -17,9 +17,11 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -64,20 +66,17 @@ class VideoSource:
             )
         self.skipped = 0
         self.frames_read = 0
-        self._probed = False
-        self._plane_levels: tuple[int, int] | None = None  # None: the decoder's first plane is not luma
+
+    @functools.cached_property
+    def _plane_levels(self) -> tuple[int, int] | None:
+        """The levels of the decoder's own luma plane; None: its first plane is not luma (probed once)."""
+        return _probe_luma_plane(self.path, (self.height, self.width))
 
     @property
     def luma_levels(self) -> tuple[int, int]:
         """Black and white of the frames ``read(luma=True)`` gives (0..255 when they are converted from BGR)."""
-        levels = self._native_luma()
+        levels = self._plane_levels
         return levels if levels is not None else FULL_RANGE
-
-    def _native_luma(self) -> tuple[int, int] | None:
-        if not self._probed:
-            self._plane_levels = _probe_luma_plane(self.path, (self.height, self.width))
-            self._probed = True
-        return self._plane_levels
 
     def __iter__(self) -> Iterator[tuple[int, Image]]:
         return self.read(0)
@@ -85,7 +84,7 @@ class VideoSource:
     def read(self, start: int = 0, stop: int | None = None, *, luma: bool = False) -> Iterator[tuple[int, Image]]:
         """Frames ``start..stop-1`` (indices as in a full read), BGR or (``luma``) brightness.  Earlier
         frames are decoded and dropped (``grab``), which is exact in every container, unlike seeking."""
-        native = luma and self._native_luma() is not None
+        native = luma and self._plane_levels is not None
         convert = luma and not native
         cap = cv2.VideoCapture(str(self.path))
         if not cap.isOpened():
@@ -153,7 +152,7 @@ class VideoSource:
 _STANDARD_LEVELS = ((16, 235), FULL_RANGE)
 
 
-def _read_plane(cap: cv2.VideoCapture) -> tuple[bool, Image | None]:
+def _read_plane(cap: cv2.VideoCapture) -> tuple[bool, npt.NDArray[Any] | None]:
     """``cap.read()`` of an unconverted capture, without OpenCV's warning that it hands over a YUV plane
     unconverted (that is what was asked for).  The warning is "reported once", but only once it has been
     shown, so it is held back on every read, not just the first."""
@@ -162,7 +161,7 @@ def _read_plane(cap: cv2.VideoCapture) -> tuple[bool, Image | None]:
         ok, frame = cap.read()
     finally:
         cv2.utils.logging.setLogLevel(level)
-    return (True, np.asarray(frame, dtype=np.uint8)) if ok and frame is not None else (False, None)
+    return (True, np.asarray(frame)) if ok and frame is not None else (False, None)
 
 
 def _probe_luma_plane(path: Path, shape: tuple[int, int]) -> tuple[int, int] | None:

@@ -54,10 +54,8 @@ def test_studio_range_luma_frames_give_what_bgr_frames_give():
         assert a.boundary.c == pytest.approx(b.boundary.c, abs=0.01)
         assert a.boundary.confidence == pytest.approx(b.boundary.confidence, abs=0.02)
     # Read as full-range luma, the same frames lose contrast: the levels are not ignored.
-    assert (
-        GroundGrid.build(SMALL_CAMERA, Roi()).sample(luma[0][2], (16, 235)).max()
-        > GroundGrid.build(SMALL_CAMERA, Roi()).sample(luma[0][2]).max()
-    )
+    grid = GroundGrid.build(SMALL_CAMERA, Roi())
+    assert grid.sample(luma[0][2], (16, 235)).max() > grid.sample(luma[0][2]).max()
 
 
 def test_threshold_one_reports_nothing():
