@@ -1,6 +1,7 @@
 """Sustained upload ingestion through the real server and PostGIS, beside a bare validated echo.
 
     scripts/with-db.sh .venv/bin/python -m bench.bench_ingest [--seconds 20] [--connections 64] [--workers 1]
+        [--cache-tokens]
 
 Both servers run the same way (uvicorn, uvloop, httptools, one process unless --workers) and get
 the same load from wrk on loopback: a realistic upload, a 1 km drive (two boundaries and the
@@ -147,11 +148,18 @@ def main() -> None:
     ap.add_argument("--seconds", type=int, default=20)
     ap.add_argument("--connections", type=int, default=64)
     ap.add_argument("--workers", type=int, default=1, help="uvicorn processes of the real API")
+    ap.add_argument(
+        "--cache-tokens",
+        action="store_true",
+        help="CLOUD_CACHE_TOKENS=true: no token query per upload (docs/scaling.md)",
+    )
     args = ap.parse_args()
     tmp = tmpdir()
     rng = np.random.default_rng(7)
     with scratch_database("bench_ingest") as db_url:
         env = {**os.environ, "CLOUD_DATABASE_URL": db_url, "CLOUD_OPERATOR_TOKEN": OPERATOR, "CLOUD_DB_POOL_MAX": "32"}
+        if args.cache_tokens:
+            env["CLOUD_CACHE_TOKENS"] = "true"
         port, echo_port = free_port(), free_port()
         api = start_api(env, port, tmp / "api.log", args.workers)
         echo = start(
@@ -193,6 +201,7 @@ def main() -> None:
     print(
         f"\ningest benchmark: {args.seconds} s per server, {args.connections} connections, {N_VEHICLES} vehicles, "
         f"upload {size / 1024:.1f} KiB (1 km: 2 boundaries + trajectory), api workers={args.workers}, "
+        f"token cache {'on' if args.cache_tokens else 'off'}, "
         f"{os.cpu_count()} cores shared by wrk, the server and PostgreSQL\n"
     )
     header = f"{'server':32} {'uploads/s':>10} {'p50 ms':>8} {'p99 ms':>8} {'non-2xx':>8}"

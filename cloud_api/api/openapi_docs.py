@@ -68,23 +68,31 @@ def build_openapi(app: Any) -> dict[str, Any]:
     components = doc.setdefault("components", {}).setdefault("schemas", {})
     components.update(schema.pop("$defs", {}))
     components["UploadIn"] = schema
-    _require_idempotency_key(doc)
     app.openapi_schema = doc
     return doc
 
 
-IDEMPOTENCY_KEY_SCHEMA: dict[str, Any] = {
-    "type": "string",
-    "minLength": 1,
-    "maxLength": 255,
-    "pattern": "^[\\x20-\\x7E]+$",
-    "description": "client-made UUID; exactly one such header",
-}
-
-
-def _require_idempotency_key(doc: dict[str, Any]) -> None:
-    """The route reads the header itself (to answer 400, not FastAPI's 422), so FastAPI documents it as
-    optional; the contract requires it."""
-    for param in doc["paths"]["/v1/uploads"]["post"].get("parameters", []):
-        if param["name"] == "Idempotency-Key":
-            param.update(required=True, schema=IDEMPOTENCY_KEY_SCHEMA)
+# The upload route reads its headers itself (a missing key is a 400, not FastAPI's 422), so they are
+# documented here rather than inferred.
+UPLOAD_PARAMETERS: list[dict[str, Any]] = [
+    {
+        "in": "header",
+        "name": "Idempotency-Key",
+        "required": True,
+        "description": "client-made UUID",
+        "schema": {
+            "type": "string",
+            "minLength": 1,
+            "maxLength": 255,
+            "pattern": "^[\\x20-\\x7E]+$",
+            "description": "client-made UUID; exactly one such header",
+        },
+    },
+    {
+        "in": "header",
+        "name": "Content-Encoding",
+        "required": False,
+        "description": "gzip, or identity (the default)",
+        "schema": {"type": "string", "title": "Content-Encoding"},
+    },
+]

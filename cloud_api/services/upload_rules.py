@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from itertools import accumulate
 
 import numpy as np
 import numpy.typing as npt
 
 from cloud_api.errors import Forbidden, InvalidInput
-from cloud_api.geometry.polyline_codec import PolylineDecodeError, decode
+from cloud_api.geometry.polyline_codec import PolylineDecodeError, decode, decode_many
 from cloud_api.schemas.uploads import EncodedPolyline, LaneBoundaryIn, Polyline, UploadIn
 
 EARLIEST = datetime(2000, 1, 1, tzinfo=UTC)
@@ -63,10 +64,11 @@ def check_upload(upload: UploadIn, *, token_vehicle: str, limits: Limits, now: d
         raise _fail(["ended_at"], "ended_at is before started_at")
     if len(upload.lanes) > limits.max_lanes:
         raise _fail(["lanes"], f"{len(upload.lanes)} lanes exceed the cap of {limits.max_lanes}")
+    checked = _checked_coords(upload, limits)
     rows: list[ObservationRow] = []
     total = 0
     for i, lane in enumerate(upload.lanes):
-        lane_rows = _lane_rows(lane, i, limits, latest)
+        lane_rows = _lane_rows(lane, i, limits, latest, checked[i] if checked else None)
         total += sum(len(r.coords) for r in lane_rows)
         if total > limits.max_total_vertices:
             raise _fail(["lanes"], f"more than {limits.max_total_vertices} vertices in one upload")
@@ -81,7 +83,72 @@ def _check_time(value: datetime, loc: list[str | int], latest: datetime) -> None
         raise _fail(loc, "more than the allowed clock skew in the future")
 
 
-def _lane_rows(lane: LaneBoundaryIn, i: int, limits: Limits, latest: datetime) -> list[ObservationRow]:
+def _polylines(lane: LaneBoundaryIn) -> list[Polyline]:
+    """The polylines of a lane in the order of its rows."""
+    return [lane.left_boundary, lane.right_boundary, *([lane.trajectory] if lane.trajectory is not None else [])]
+
+
+def _checked_coords(upload: UploadIn, limits: Limits) -> list[list[npt.NDArray[np.float64]]] | None:
+    """Every polyline's vertices, per lane, when all of them pass the per-polyline rules; else None.
+
+    The fast path: all polylines decoded and checked in one pass (an upload's are few and short, so
+    numpy's cost per call is most of the work).  When anything is wrong, None sends the caller to the
+    polyline-by-polyline checks, which say which polyline and vertex broke which rule.
+    """
+    lines = [line for lane in upload.lanes for line in _polylines(lane)]
+    if not lines:
+        return []
+    encoded = [line.data for line in lines if isinstance(line, EncodedPolyline)]
+    if any(not isinstance(line, EncodedPolyline) and len(line.coordinates) > limits.max_vertices for line in lines):
+        return None
+    try:
+        decoded = iter(decode_many(encoded, limits.max_vertices))
+    except PolylineDecodeError:
+        return None
+    coords = [
+        next(decoded)
+        if isinstance(line, EncodedPolyline)
+        else np.array(line.coordinates, dtype=np.float64).reshape(-1, 3)
+        for line in lines
+    ]
+    if not _vertices_ok(coords):
+        return None
+    out, k = [], 0
+    for lane in upload.lanes:
+        n = len(_polylines(lane))
+        out.append(coords[k : k + n])
+        k += n
+    return out
+
+
+def _vertices_ok(coords: list[npt.NDArray[np.float64]]) -> bool:
+    """Whether every polyline passes :func:`_check_vertices`, in one pass over all of them."""
+    sizes = [len(c) for c in coords]
+    if min(sizes) < 2:
+        return False
+    # Columns (3, N): numpy reduces a contiguous row many times faster than a column of (N, 3).
+    lon, lat, alt = np.concatenate([c.T for c in coords], axis=1)
+    if not (np.isfinite(lon).all() and np.isfinite(lat).all() and np.isfinite(alt).all()):
+        return False
+    if lon.min() < -180.0 or lon.max() > 180.0 or lat.min() < -90.0 or lat.max() > 90.0:
+        return False
+    if alt.min() < ALT_RANGE_M[0] or alt.max() > ALT_RANGE_M[1]:
+        return False
+    steps = np.maximum(np.abs(np.diff(lon)), np.abs(np.diff(lat)))
+    starts = [0, *accumulate(sizes[:-1])]
+    steps[[s - 1 for s in starts[1:]]] = 0.0  # from one polyline's last vertex to the next one's first
+    # A polyline's steps run from its first vertex to the junction zeroed above (or the end).
+    return bool(steps.max() <= MAX_SEGMENT_DEG and (np.maximum.reduceat(steps, starts) > 0.0).all())
+
+
+def _lane_rows(
+    lane: LaneBoundaryIn,
+    i: int,
+    limits: Limits,
+    latest: datetime,
+    checked: list[npt.NDArray[np.float64]] | None = None,
+) -> list[ObservationRow]:
+    """The lane's rows; ``checked`` holds its polylines' vertices when they are known to pass their rules."""
     loc: list[str | int] = ["lanes", i]
     try:
         observed_at = datetime.fromtimestamp(lane.time_stamp / 1000.0, tz=UTC)
@@ -91,7 +158,13 @@ def _lane_rows(lane: LaneBoundaryIn, i: int, limits: Limits, latest: datetime) -
     if lane.lane_count is not None and lane.lane_id > lane.lane_count:
         raise _fail([*loc, "lane_id"], f"lane_id {lane.lane_id} exceeds lane_count {lane.lane_count}")
 
-    def row(kind: str, position: int | None, line_type: str, confidence: float, line: Polyline) -> ObservationRow:
+    def row(
+        k: int, kind: str, position: int | None, line_type: str, confidence: float, line: Polyline
+    ) -> ObservationRow:
+        if checked is not None:
+            coords = checked[k]
+        else:
+            coords = polyline_coords(line, [*loc, f"{kind}_boundary" if kind != "trajectory" else kind], limits)
         return ObservationRow(
             lane_index=i,
             kind=kind,
@@ -103,17 +176,17 @@ def _lane_rows(lane: LaneBoundaryIn, i: int, limits: Limits, latest: datetime) -
             line_type=line_type,
             confidence=confidence,
             observed_at=observed_at,
-            coords=polyline_coords(line, [*loc, f"{kind}_boundary" if kind != "trajectory" else kind], limits),
+            coords=coords,
         )
 
     left_conf = lane.left_confidence if lane.left_confidence is not None else lane.confidence
     right_conf = lane.right_confidence if lane.right_confidence is not None else lane.confidence
     rows = [
-        row("left", lane.lane_id - 1, lane.left_type, left_conf, lane.left_boundary),
-        row("right", lane.lane_id, lane.right_type, right_conf, lane.right_boundary),
+        row(0, "left", lane.lane_id - 1, lane.left_type, left_conf, lane.left_boundary),
+        row(1, "right", lane.lane_id, lane.right_type, right_conf, lane.right_boundary),
     ]
     if lane.trajectory is not None:
-        rows.append(row("trajectory", None, "unknown", lane.confidence, lane.trajectory))
+        rows.append(row(2, "trajectory", None, "unknown", lane.confidence, lane.trajectory))
     return rows
 
 

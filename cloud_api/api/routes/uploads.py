@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import uuid
-from typing import Annotated
 
-from fastapi import APIRouter, Header, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
 from cloud_api.api.body import read_capped
-from cloud_api.api.deps import ConnDep, PrincipalDep, SettingsDep, authenticate, held
-from cloud_api.api.openapi_docs import ERROR_RESPONSES, UPLOAD_REQUEST_BODY
+from cloud_api.api.deps import ConnDep, PrincipalDep, authenticate, db_connection, held
+from cloud_api.api.openapi_docs import ERROR_RESPONSES, UPLOAD_PARAMETERS, UPLOAD_REQUEST_BODY
 from cloud_api.db import queries
 from cloud_api.errors import CloudError, Forbidden, MalformedRequest, NotFound, RateLimited
 from cloud_api.schemas.uploads import UploadAccepted, UploadState
 from cloud_api.services.auth import bearer_token
 from cloud_api.services.ingest import decode_body, ingest, media_kind
 from cloud_api.services.upload_rules import Limits
+from cloud_api.settings import ApiSettings
 
 router = APIRouter(tags=["uploads"])
 
@@ -39,34 +39,37 @@ def _idempotency_key(value: str | None, n_headers: int) -> str:
     response_model=UploadAccepted,
     summary="Upload the lane boundaries of one drive (idempotent by Idempotency-Key)",
     responses=ERROR_RESPONSES,
-    openapi_extra={"requestBody": UPLOAD_REQUEST_BODY},
+    openapi_extra={"requestBody": UPLOAD_REQUEST_BODY, "parameters": UPLOAD_PARAMETERS},
 )
-async def create_upload(
-    request: Request,
-    settings: SettingsDep,
-    conn: ConnDep,
-    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", description="client-made UUID")] = None,
-    content_encoding: Annotated[str | None, Header(alias="Content-Encoding")] = None,
-) -> JSONResponse:
+async def create_upload(request: Request) -> JSONResponse:
+    # No dependencies and no declared headers: the route is the ingest hot path, and FastAPI's
+    # dependency solving (a generator for the connection, one parameter per header) cost more than
+    # validating the upload's geometry (bench/bench_ingest.py).  The headers are documented in
+    # UPLOAD_PARAMETERS instead.
+    settings: ApiSettings = request.app.state.settings
     metrics = request.app.state.metrics
+    headers = request.headers
     try:
-        bearer_token(request.headers.get("authorization"))  # cheap syntax check before reading anything
-        key = _idempotency_key(idempotency_key, len(request.headers.getlist("idempotency-key")))
-        kind = media_kind(request.headers.get("content-type"))
+        bearer_token(headers.get("authorization"))  # cheap syntax check before reading anything
+        key = _idempotency_key(headers.get("idempotency-key"), len(headers.getlist("idempotency-key")))
+        kind = media_kind(headers.get("content-type"))
+        # The body is read before a pooled connection is taken: a vehicle on a slow link must not hold
+        # one of the few database connections while its upload trickles in.
         raw = await read_capped(request, settings.max_body_bytes)
-        principal = await authenticate(request, settings, lambda: held(conn))
-        if principal.vehicle_id is None:
-            raise Forbidden("only a vehicle may upload (the operator token cannot)")
-        wait = request.app.state.rate_limiter.take(principal.vehicle_id)
-        if wait > 0:
-            raise RateLimited(f"vehicle {principal.vehicle_id} is over its upload rate", retry_after_s=wait)
-        body = decode_body(raw, content_encoding, settings.max_decompressed_bytes)
-        limits = Limits(
-            settings.max_lanes, settings.max_vertices, settings.max_total_vertices, settings.max_clock_skew_s
-        )
-        result = await ingest(
-            conn, body=body, kind=kind, idempotency_key=key, token_vehicle=principal.vehicle_id, limits=limits
-        )
+        async with db_connection(request.app.state.pool) as conn:
+            principal = await authenticate(request, settings, lambda: held(conn))
+            if principal.vehicle_id is None:
+                raise Forbidden("only a vehicle may upload (the operator token cannot)")
+            wait = request.app.state.rate_limiter.take(principal.vehicle_id)
+            if wait > 0:
+                raise RateLimited(f"vehicle {principal.vehicle_id} is over its upload rate", retry_after_s=wait)
+            body = decode_body(raw, headers.get("content-encoding"), settings.max_decompressed_bytes)
+            limits = Limits(
+                settings.max_lanes, settings.max_vertices, settings.max_total_vertices, settings.max_clock_skew_s
+            )
+            result = await ingest(
+                conn, body=body, kind=kind, idempotency_key=key, token_vehicle=principal.vehicle_id, limits=limits
+            )
     except CloudError as exc:
         metrics.uploads_rejected.labels(exc.code).inc()
         raise
