@@ -104,9 +104,31 @@ async def authenticate(request: Request, settings: ApiSettings, db: Db) -> Princ
         cur = await conn.execute(queries.AUTH_VEHICLE, (digest,))
         row = await cur.fetchone()
     if row is None:
+        cache.drop_hint(digest)
         raise Unauthenticated("unknown or revoked token")
     cache.put(generation, digest, str(row[0]))
+    cache.remember(digest, str(row[0]))
     return Principal(vehicle_id=str(row[0]))
+
+
+async def hinted_principal(request: Request, settings: ApiSettings, db: Db) -> tuple[Principal, bytes | None]:
+    """Who is calling, and the token hash still to be checked when that is only a hint.
+
+    A token that authenticated before is taken at its hint's word (no query); the caller must then
+    check that it is still live in the statement its action commits with (``token_live`` in
+    db/queries.py), and confirm it with :func:`authenticate` before answering any other refusal, so
+    that a revoked token is told 401 first, as it would have been.  See services/token_cache.py.
+    """
+    if len(request.headers.getlist("authorization")) == 1:
+        token = bearer_token(request.headers.get("authorization"))
+        operator = settings.operator_token.get_secret_value() if settings.operator_token else None
+        if not is_operator(token, operator):
+            digest = token_hash(token)
+            cache: TokenCache = request.app.state.token_cache
+            vehicle_id = cache.hint(digest) if cache.get(digest) is None else None
+            if vehicle_id is not None:
+                return Principal(vehicle_id=vehicle_id), digest
+    return await authenticate(request, settings, db), None
 
 
 PrincipalDep = Annotated[Principal, Depends(get_principal)]

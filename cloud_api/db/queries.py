@@ -18,8 +18,13 @@ INGEST_UPLOAD = """
 WITH up AS (
     INSERT INTO uploads (upload_id, vehicle_id, idempotency_key, body_sha256, content_type, raw_body,
                          drive_id, started_at, ended_at, n_lanes, n_observations)
-    VALUES (%(upload_id)s, %(vehicle_id)s, %(key)s, %(sha)s, %(content_type)s, %(raw)s,
-            %(drive_id)s, %(started_at)s, %(ended_at)s, %(n_lanes)s, %(n_obs)s)
+    SELECT %(upload_id)s, %(vehicle_id)s, %(key)s, %(sha)s, %(content_type)s, %(raw)s,
+           %(drive_id)s, %(started_at)s, %(ended_at)s, %(n_lanes)s, %(n_obs)s
+    -- token_live: when the caller was known only by a token hint (services/token_cache.py), the token
+    -- must still be this vehicle's and not revoked, checked in the statement that stores the upload.
+    WHERE %(token)s::bytea IS NULL
+       OR EXISTS (SELECT 1 FROM vehicles
+                  WHERE token_hash = %(token)s::bytea AND vehicle_id = %(vehicle_id)s AND revoked_at IS NULL)
     ON CONFLICT (vehicle_id, idempotency_key) DO NOTHING
     RETURNING upload_id
 ), obs AS (

@@ -15,7 +15,14 @@ from pydantic import ValidationError
 
 from cloud_api.db import queries
 from cloud_api.db.convert import linestring_z_ewkb
-from cloud_api.errors import Conflict, InvalidInput, MalformedRequest, PayloadTooLarge, UnsupportedMediaType
+from cloud_api.errors import (
+    Conflict,
+    InvalidInput,
+    MalformedRequest,
+    PayloadTooLarge,
+    Unauthenticated,
+    UnsupportedMediaType,
+)
 from cloud_api.schemas.uploads import UploadIn
 from cloud_api.services.kml_upload import parse_kml
 from cloud_api.services.upload_rules import Limits, ObservationRow, check_upload
@@ -122,8 +129,13 @@ async def ingest(
     idempotency_key: str,
     token_vehicle: str,
     limits: Limits,
+    unverified_token: bytes | None = None,
 ) -> IngestResult:
-    """Parse, check and store one upload; a retry with the same key and body answers the same."""
+    """Parse, check and store one upload; a retry with the same key and body answers the same.
+
+    ``unverified_token``: the hash of a token known only by its hint (api/deps.py ``hinted_principal``);
+    the upload is stored only if that token is still ``token_vehicle``'s and not revoked.
+    """
     upload = parse_upload(body, kind)
     rows = check_upload(upload, token_vehicle=token_vehicle, limits=limits, now=datetime.now(UTC))
     sha = hashlib.sha256(kind.encode() + b"\0" + body).digest()
@@ -142,11 +154,17 @@ async def ingest(
         "regions": json.dumps(sorted({r.road_id for r in rows})),
         "rows": _rows_json(rows),
         "wkb": [linestring_z_ewkb(r.coords) for r in rows],
+        "token": unverified_token,
     }
     cur = await conn.execute(queries.INGEST_UPLOAD, params)
     inserted = await cur.fetchone()
     if inserted is not None:
         return IngestResult(str(inserted[0]), replayed=False)
+    if unverified_token is not None:  # nothing stored: a retry, or a token revoked since its hint
+        cur = await conn.execute(queries.AUTH_VEHICLE, (unverified_token,))
+        live = await cur.fetchone()
+        if live is None or live[0] != token_vehicle:
+            raise Unauthenticated("unknown or revoked token")
     cur = await conn.execute(queries.UPLOAD_BY_KEY, (token_vehicle, idempotency_key))
     existing = await cur.fetchone()
     if existing is None:  # pragma: no cover - the conflicting row cannot vanish: uploads are never deleted

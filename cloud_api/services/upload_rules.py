@@ -21,6 +21,10 @@ EARLIEST = datetime(2000, 1, 1, tzinfo=UTC)
 ALT_RANGE_M = (-1000.0, 10_000.0)
 # A segment longer than this is a teleport, not a lane line (DP-simplified straight motorway is ~km).
 MAX_SEGMENT_DEG = 0.1
+# Above this much encoded text an upload is checked polyline by polyline: decoding all at once needs
+# ~40 bytes of memory per byte of it, and the per-polyline caps must bound that before it is spent.
+# A 10 km drive's three polylines are ~60 000 characters.
+FAST_PATH_CHARS = 512 * 1024
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,8 @@ def _checked_coords(upload: UploadIn, limits: Limits) -> list[list[npt.NDArray[n
     if not lines:
         return []
     encoded = [line.data for line in lines if isinstance(line, EncodedPolyline)]
+    if sum(len(d) for d in encoded) > FAST_PATH_CHARS:
+        return None
     if any(not isinstance(line, EncodedPolyline) and len(line.coordinates) > limits.max_vertices for line in lines):
         return None
     try:

@@ -158,6 +158,38 @@ def test_revocation_is_immediate_everywhere_and_final(server, tmp_path):
         other.stop()
 
 
+def _revoke_behind_the_apis_back(api, vehicle_id: str) -> None:
+    """Revoked in the database directly: as another replica does, before any notification arrives."""
+    with psycopg.connect(pg.libpq(api.db_url), autocommit=True) as conn:
+        conn.execute("UPDATE vehicles SET revoked_at = now() WHERE vehicle_id = %s", (vehicle_id,))
+
+
+def _stored(api, vehicle_id: str) -> int:
+    with psycopg.connect(pg.libpq(api.db_url)) as conn:
+        return int(one(conn, "SELECT count(*) FROM uploads WHERE vehicle_id = %s", (vehicle_id,))[0])
+
+
+def test_a_token_hint_never_stores_for_a_revoked_token(server):
+    """The upload route takes a token it has seen at its hint's word and checks it in the storing
+    statement (services/token_cache.py): a revocation it has not heard of still refuses at once."""
+    token = server.new_vehicle("veh-hinted")
+    assert _post(server, token, dumps(upload("veh-hinted"))).status_code == 201  # the hint is remembered
+    _revoke_behind_the_apis_back(server, "veh-hinted")
+    r = _post(server, token, dumps(upload("veh-hinted")))
+    assert r.status_code == 401 and r.headers["WWW-Authenticate"] == "Bearer"
+    assert _stored(server, "veh-hinted") == 1
+
+
+def test_a_revoked_token_with_a_hint_hears_401_before_anything_else(server):
+    token = server.new_vehicle("veh-hinted-bad")
+    assert _post(server, token, dumps(upload("veh-hinted-bad"))).status_code == 201
+    _revoke_behind_the_apis_back(server, "veh-hinted-bad")
+    for body in (b"{not json", dumps(upload("someone-else")), dumps({**upload("veh-hinted-bad"), "lanes": []})):
+        r = _post(server, token, body)
+        assert r.status_code == 401, r.text
+    assert _stored(server, "veh-hinted-bad") == 1
+
+
 # ---------------------------------------------------------------- retention of raw bodies
 def _age(api, upload_ids: list[str], days: float) -> None:
     with psycopg.connect(pg.libpq(api.db_url)) as conn:

@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import uuid
+from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
+from psycopg import AsyncConnection
 
 from cloud_api.api.body import read_capped
-from cloud_api.api.deps import ConnDep, PrincipalDep, authenticate, db_connection, held
+from cloud_api.api.deps import ConnDep, Principal, PrincipalDep, authenticate, db_connection, held, hinted_principal
 from cloud_api.api.openapi_docs import ERROR_RESPONSES, UPLOAD_PARAMETERS, UPLOAD_REQUEST_BODY
 from cloud_api.db import queries
 from cloud_api.errors import CloudError, Forbidden, MalformedRequest, NotFound, RateLimited
 from cloud_api.schemas.uploads import UploadAccepted, UploadState
 from cloud_api.services.auth import bearer_token
-from cloud_api.services.ingest import decode_body, ingest, media_kind
+from cloud_api.services.ingest import IngestResult, decode_body, ingest, media_kind
 from cloud_api.services.upload_rules import Limits
 from cloud_api.settings import ApiSettings
 
@@ -57,24 +59,47 @@ async def create_upload(request: Request) -> JSONResponse:
         # one of the few database connections while its upload trickles in.
         raw = await read_capped(request, settings.max_body_bytes)
         async with db_connection(request.app.state.pool) as conn:
-            principal = await authenticate(request, settings, lambda: held(conn))
-            if principal.vehicle_id is None:
-                raise Forbidden("only a vehicle may upload (the operator token cannot)")
-            wait = request.app.state.rate_limiter.take(principal.vehicle_id)
-            if wait > 0:
-                raise RateLimited(f"vehicle {principal.vehicle_id} is over its upload rate", retry_after_s=wait)
-            body = decode_body(raw, headers.get("content-encoding"), settings.max_decompressed_bytes)
-            limits = Limits(
-                settings.max_lanes, settings.max_vertices, settings.max_total_vertices, settings.max_clock_skew_s
-            )
-            result = await ingest(
-                conn, body=body, kind=kind, idempotency_key=key, token_vehicle=principal.vehicle_id, limits=limits
-            )
+            # A token seen before is checked in the storing statement itself, not by a query of its own.
+            principal, unverified = await hinted_principal(request, settings, lambda: held(conn))
+            try:
+                result = await _store(request, settings, conn, raw, kind, key, principal, unverified)
+            except CloudError:
+                if unverified is not None:  # a revoked token hears 401 first, whatever else is wrong
+                    await authenticate(request, settings, lambda: held(conn))
+                raise
     except CloudError as exc:
         metrics.uploads_rejected.labels(exc.code).inc()
         raise
     (metrics.uploads_replayed if result.replayed else metrics.uploads_accepted).inc()
     return JSONResponse({"upload_id": result.upload_id, "status": "accepted"}, status_code=201)
+
+
+async def _store(
+    request: Request,
+    settings: ApiSettings,
+    conn: AsyncConnection[Any],
+    raw: bytes,
+    kind: str,
+    key: str,
+    principal: Principal,
+    unverified: bytes | None,
+) -> IngestResult:
+    if principal.vehicle_id is None:
+        raise Forbidden("only a vehicle may upload (the operator token cannot)")
+    wait = request.app.state.rate_limiter.take(principal.vehicle_id)
+    if wait > 0:
+        raise RateLimited(f"vehicle {principal.vehicle_id} is over its upload rate", retry_after_s=wait)
+    body = decode_body(raw, request.headers.get("content-encoding"), settings.max_decompressed_bytes)
+    limits = Limits(settings.max_lanes, settings.max_vertices, settings.max_total_vertices, settings.max_clock_skew_s)
+    return await ingest(
+        conn,
+        body=body,
+        kind=kind,
+        idempotency_key=key,
+        token_vehicle=principal.vehicle_id,
+        limits=limits,
+        unverified_token=unverified,
+    )
 
 
 @router.get(

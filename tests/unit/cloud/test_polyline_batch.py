@@ -7,6 +7,7 @@ any disagreement would either store a polyline that breaks a rule or refuse a go
 from __future__ import annotations
 
 import base64
+from datetime import UTC, datetime
 from itertools import pairwise
 
 import numpy as np
@@ -16,9 +17,12 @@ from hypothesis import strategies as st
 
 from cloud_api.errors import InvalidInput
 from cloud_api.geometry.polyline_codec import PolylineDecodeError, decode, decode_many
-from cloud_api.services.upload_rules import MAX_SEGMENT_DEG, _check_vertices, _vertices_ok
+from cloud_api.schemas.uploads import UploadIn
+from cloud_api.services import upload_rules
+from cloud_api.services.upload_rules import MAX_SEGMENT_DEG, Limits, _check_vertices, _vertices_ok, check_upload
 from edge_agent.codec.polyline import decode as reference_decode
 from edge_agent.codec.polyline import encode
+from tests.uploads import dumps, upload
 
 
 def _line(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -123,3 +127,50 @@ def test_a_jump_between_two_polylines_is_not_a_segment():
     b = a + np.array([1.0, 1.0, 0.0])  # a degree away: fine as the start of another polyline
     assert _vertices_ok([a, b])
     assert not _vertices_ok([np.concatenate([a, b])])
+
+
+def _upload_with(lines: list[np.ndarray]) -> UploadIn:
+    body = upload("veh-1", lanes=len(lines) // 3)
+    for k, lane in enumerate(body["lanes"]):
+        for j, name in enumerate(("left_boundary", "right_boundary", "trajectory")):
+            lane[name] = {"encoding": "delta-varint-e7", "data": encode(lines[3 * k + j])}
+    return UploadIn.model_validate_json(dumps(body))
+
+
+LIMITS = Limits(max_lanes=64, max_vertices=20_000, max_total_vertices=200_000, max_clock_skew_s=86_400)
+
+
+def _rows_or_error(up: UploadIn) -> object:
+    try:
+        rows = check_upload(up, token_vehicle="veh-1", limits=LIMITS, now=datetime.now(UTC))
+    except InvalidInput as exc:
+        return exc.details
+    return [(r.kind, r.lane_index, r.coords.tolist()) for r in rows]
+
+
+@pytest.mark.parametrize("brk", ["none", "jump", "short", "alt"])
+def test_both_paths_of_check_upload_answer_the_same(monkeypatch, brk):
+    rng = np.random.default_rng(5)
+    lines = [_line(rng, 60) for _ in range(6)]
+    if brk == "jump":
+        lines[4][30:, 1] += 0.2
+    elif brk == "short":
+        lines[2] = lines[2][:1]
+    elif brk == "alt":
+        lines[3][:, 2] = 20_000.0
+    up = _upload_with(lines)
+    fast = _rows_or_error(up)
+    monkeypatch.setattr(upload_rules, "FAST_PATH_CHARS", 0)  # every upload checked polyline by polyline
+    slow = _rows_or_error(up)
+    assert fast == slow
+    assert isinstance(fast, list) and (brk == "none") == isinstance(fast[0], tuple)
+
+
+def test_a_big_upload_is_not_decoded_all_at_once(monkeypatch):
+    """Past FAST_PATH_CHARS the caps of each polyline bound the memory before it is spent."""
+    calls = []
+    monkeypatch.setattr(upload_rules, "decode_many", lambda *a: calls.append(a) or [])
+    monkeypatch.setattr(upload_rules, "FAST_PATH_CHARS", 100)
+    up = _upload_with([_line(np.random.default_rng(6), 60) for _ in range(3)])
+    assert len(_rows_or_error(up)) == 3  # type: ignore[arg-type]
+    assert calls == []
