@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -32,6 +33,11 @@ def create_app(api: ApiSettings | None = None, db: DatabaseSettings | None = Non
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.pool = await open_async_pool(db)
         listener.start()
+        # Everything built so far (modules, the app, numpy/scipy/shapely) lives as long as the process:
+        # out of the collector's sight, a full collection no longer walks it. Those walks were the
+        # slowest 1 % of requests: p99 of a tile revalidation 33 ms with them, 8 ms without
+        # (bench/bench_tiles.py, docs/tiles.md).
+        gc.freeze()
         try:
             yield
         finally:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
+from psycopg_pool import AsyncConnectionPool
 
-from cloud_api.api.deps import ConnDep, PoolDep, PrincipalDep, SettingsDep, db_connection
+from cloud_api.api.deps import ConnDep, PrincipalDep, authenticate, db_connection
 from cloud_api.api.openapi_docs import ERROR_RESPONSES
 from cloud_api.api.params import check_tile
 from cloud_api.errors import InvalidInput
+from cloud_api.settings import ApiSettings
 from cloud_api.tiles import read
 from cloud_api.tiles.cache import TileCache
 
@@ -34,6 +36,28 @@ def _newest_claimed(tags: list[str]) -> int:
     return max(versions, default=0)
 
 
+IF_NONE_MATCH: dict[str, Any] = {
+    "in": "header",
+    "name": "If-None-Match",
+    "required": False,
+    "description": "the ETag(s) of the version(s) the client holds: 304 when one is current",
+    "schema": {"type": "string", "title": "If-None-Match"},
+}
+
+
+async def _authenticated(request: Request) -> tuple[AsyncConnectionPool, ApiSettings]:
+    """The tile routes' caller check, without FastAPI dependencies.
+
+    A vehicle up to date costs one revalidation a tile, and a cached one needs no database at all
+    but the token: solving the dependencies (the principal, the pool, the settings, the header) cost
+    more than the rest of the request (bench/bench_tiles.py).
+    """
+    settings: ApiSettings = request.app.state.settings
+    pool: AsyncConnectionPool = request.app.state.pool
+    await authenticate(request, settings, lambda: db_connection(pool))
+    return pool, settings
+
+
 def _headers(version: int, sha256: str) -> dict[str, str]:
     return {"ETag": f'"{version}"', "X-Tile-Sha256": sha256, "Cache-Control": "no-cache"}
 
@@ -44,20 +68,13 @@ def _headers(version: int, sha256: str) -> dict[str, str]:
     summary="A tile's fused boundaries and version, with ETag / If-None-Match revalidation",
     responses={**ERROR_RESPONSES, **TILE_DOC},
     response_class=Response,
+    openapi_extra={"parameters": [IF_NONE_MATCH]},
 )
-async def get_tile(
-    z: int,
-    x: int,
-    y: int,
-    request: Request,
-    _: PrincipalDep,
-    pool: PoolDep,
-    settings: SettingsDep,
-    if_none_match: Annotated[str | None, Header(alias="If-None-Match")] = None,
-) -> Response:
+async def get_tile(z: int, x: int, y: int, request: Request) -> Response:
+    pool, settings = await _authenticated(request)
     check_tile(z, x, y, settings.tile_zoom)
     cache: TileCache = request.app.state.tile_cache
-    tags = _tags(if_none_match)
+    tags = _tags(request.headers.get("if-none-match"))
     tile = (z, x, y)
     now = await cache.current_version(lambda: db_connection(pool), tile, _newest_claimed(tags))
     if "*" in tags or f'"{now.version}"' in tags:
@@ -79,11 +96,9 @@ async def get_delta(
     x: int,
     y: int,
     request: Request,
-    _: PrincipalDep,
-    pool: PoolDep,
-    settings: SettingsDep,
     since_version: Annotated[int, Query(ge=0, le=2**31 - 1, description="the version the client holds (0 = none)")],
 ) -> Response:
+    pool, settings = await _authenticated(request)
     check_tile(z, x, y, settings.tile_zoom)
     cache: TileCache = request.app.state.tile_cache
     body = await cache.delta(lambda: db_connection(pool), (z, x, y), since_version)
