@@ -175,6 +175,11 @@ def _vanishing(args: argparse.Namespace) -> int:
         f"wrote {args.out}: vanishing point ({u0:.1f}, {v0:.1f}) from {result.n_lines} lines; "
         f"pitch {cam.pitch_deg:.2f}°, yaw {cam.yaw_deg:.2f}°, height {cam.height_m:.2f} m, fx {cam.fx:.1f} px"
     )
+    if args.lane_width is not None:
+        if result.lane_width_m is None:
+            print("height not scaled: no frame shows both boundaries of the host lane", file=sys.stderr)
+        else:
+            print(f"host lane {result.lane_width_m:.2f} m wide with this camera (--lane-width {args.lane_width:g})")
     return 0
 
 

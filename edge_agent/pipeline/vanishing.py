@@ -230,7 +230,52 @@ def estimate_from_frames(
     found = [r for r in found if plausible(r)]
     if not found:
         raise ConfigError("found no vanishing point of the road in these frames (need a straight, marked road)")
-    return found[0]
+    best = found[0]
+    if opt.lane_width_m is None:
+        return best
+    camera, measured = _height_from_lane_width(images, best.camera, opt.lane_width_m, opt)
+    return VanishingCalibration(camera, best.vanishing_point, best.n_lines, measured)
+
+
+def _host_lane_widths(
+    images: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, opt: VanishingOptions
+) -> list[float]:
+    detector = ClassicalDetector(camera, opt.detector)
+    widths: list[float] = []
+    for image in images:
+        found = [b for b in detector.detect(image, np.random.default_rng(opt.seed)) if b.confidence >= 0.5]
+        widths.extend(_host_lane_width(found))
+    return widths
+
+
+def _height_from_lane_width(
+    images: Sequence[npt.NDArray[np.uint8]],
+    camera: CameraModel,
+    lane_width_m: float,
+    opt: VanishingOptions,
+    max_rounds: int = 3,
+    tolerance: float = 0.02,
+) -> tuple[CameraModel, float | None]:
+    """The height scaled until the host lane measures ``lane_width_m``, and the width the returned camera measures.
+
+    More than one round because the detector's own metric priors (the lane-width range, the minimum
+    spacing of boundaries) judge the boundaries in the current camera's metres.  None when no frame
+    shows both host boundaries: the height is then left as it was.
+    """
+    measured: float | None = None
+    for _ in range(max_rounds):
+        widths = _host_lane_widths(images, camera, opt)
+        if not widths:
+            return camera, None
+        measured = float(np.median(widths))
+        if abs(measured / lane_width_m - 1.0) <= tolerance:
+            break
+        camera = camera.with_changes(height_m=float(np.clip(camera.height_m * lane_width_m / measured, 0.5, 5.0)))
+        measured = None  # measured with the camera before this change
+    if measured is None:
+        widths = _host_lane_widths(images, camera, opt)
+        measured = float(np.median(widths)) if widths else None
+    return camera, measured
 
 
 def _refine_from(

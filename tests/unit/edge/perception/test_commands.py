@@ -94,6 +94,25 @@ def test_calibrate_vanishing_recovers_pitch_and_yaw(tmp_path, capsys):
     assert got.pitch_deg == pytest.approx(4.0, abs=0.2) and got.yaw_deg == pytest.approx(1.5, abs=0.2)
 
 
+def test_calibrate_vanishing_scales_the_height_to_the_lane_width(tmp_path, capsys):
+    """--lane-width sets the height from the host lane also when the edges found the vanishing point."""
+    cam = SMALL_CAMERA.with_changes(pitch_deg=4.0, yaw_deg=1.5)  # 1.35 m above the road
+    paths = []
+    for i in range(3):
+        p = tmp_path / f"f{i}.png"
+        cv2.imwrite(str(p), render(cam, Road(four_lines(lane=3.65), phase=4.0 * i, seed=i)))
+        paths.append(str(p))
+    base = tmp_path / "base.json"
+    base.write_text(json.dumps(SMALL_CAMERA.with_changes(pitch_deg=0.0, height_m=1.0).to_dict()))
+    heights = {}
+    for name, extra in (("plain", []), ("width", ["--lane-width", "3.65"])):
+        out = tmp_path / f"{name}.json"
+        assert main(["calibrate", "vanishing", *paths, "--camera", str(base), "--out", str(out), *extra]) == 0
+        heights[name] = CameraModel.from_dict(json.loads(out.read_text())).height_m
+    assert heights["plain"] == 1.0  # no width given: the mounting height is the camera file's
+    assert heights["width"] == pytest.approx(1.35, rel=0.03)
+
+
 def test_doctor_reports_versions_providers_and_findings(camera_file, tmp_path, capsys):
     assert main(["doctor", "--json", "--camera", str(camera_file)]) == 0
     report = json.loads(capsys.readouterr().out)

@@ -71,66 +71,80 @@ def _lanenet(data_dir: Path) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
     return labels, images
 
 
-def _score_tusimple_like(labels: list[Any], images: list[Any], threshold: float) -> m.TuSimpleResult:
+THRESHOLDS = (0.75, 0.5, 0.0)  # the thesis's, a looser one, and every detection (the ceiling)
+
+
+def _score_tusimple_like(
+    labels: list[Any], images: list[Any], thresholds: tuple[float, ...] = THRESHOLDS
+) -> dict[float, m.TuSimpleResult]:
+    """The TuSimple metric at each threshold, from one detection pass over the frames."""
     camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
     detector = ClassicalDetector(camera)
-    frames = []
+    frames: dict[float, list[m.TuSimpleFrame]] = {t: [] for t in thresholds}
     for lab, image in zip(labels, images, strict=True):
-        found = [b for b in detector.detect(image, np.random.default_rng(0)) if b.confidence >= threshold]
-        lanes = scale_lanes(boundaries_to_image(camera, found), 1280 / 512)  # labels are at 1280x720
-        preds = [m.sample_polyline_at_rows(lane.points, lab["h_samples"]) for lane in lanes]
-        frames.append(m.tusimple_frame(preds, lab["lanes"], lab["h_samples"]))
-    return m.tusimple_dataset(frames)
+        detected = detector.detect(image, np.random.default_rng(0))
+        for t in thresholds:
+            found = [b for b in detected if b.confidence >= t]
+            lanes = scale_lanes(boundaries_to_image(camera, found), 1280 / 512)  # labels are at 1280x720
+            preds = [m.sample_polyline_at_rows(lane.points, lab["h_samples"]) for lane in lanes]
+            frames[t].append(m.tusimple_frame(preds, lab["lanes"], lab["h_samples"]))
+    return {t: m.tusimple_dataset(f) for t, f in frames.items()}
 
 
-def tusimple_score(data_dir: Path, threshold: float) -> m.TuSimpleResult:
+def tusimple_score(data_dir: Path, thresholds: tuple[float, ...] = THRESHOLDS) -> dict[float, m.TuSimpleResult]:
     labels, images = _tusimple(data_dir)
-    return _score_tusimple_like(labels, images, threshold)
+    return _score_tusimple_like(labels, images, thresholds)
 
 
-def culane_score(data_dir: Path, threshold: float) -> tuple[m.CULaneResult, int]:
+def culane_score(data_dir: Path, thresholds: tuple[float, ...] = THRESHOLDS) -> tuple[dict[float, m.CULaneResult], int]:
+    """CULane P/R/F1 at each threshold, from one detection pass, and the number of frames."""
     frames = _culane(data_dir)
     camera = estimate_from_frames([im for im, _ in frames], guess_camera(1640, 590, 70.0)).camera
     detector = ClassicalDetector(camera)
-    total = m.CULaneResult(0, 0, 0)
+    totals = {t: m.CULaneResult(0, 0, 0) for t in thresholds}
     for image, gt in frames:
-        found = [b for b in detector.detect(image, np.random.default_rng(0)) if b.confidence >= threshold]
-        lanes = boundaries_to_image(camera, found)
-        total = total + m.culane_frame([lane.points for lane in lanes], gt, (590, 1640))
-    return total, len(frames)
+        detected = detector.detect(image, np.random.default_rng(0))
+        for t in thresholds:
+            lanes = boundaries_to_image(camera, [b for b in detected if b.confidence >= t])
+            totals[t] = totals[t] + m.culane_frame([lane.points for lane in lanes], gt, (590, 1640))
+    return totals, len(frames)
 
 
 def test_culane_sample(data_dir):
-    strict, n = culane_score(data_dir, 0.75)
-    loose, _ = culane_score(data_dir, 0.5)
-    for name, r in (("0.75", strict), ("0.5", loose)):
+    scores, n = culane_score(data_dir)
+    for t, r in scores.items():
         print(
-            f"CULane ({n} frames, threshold {name}): P {r.precision:.3f} R {r.recall:.3f} F1 {r.f1:.3f} "
+            f"CULane ({n} frames, threshold {t}): P {r.precision:.3f} R {r.recall:.3f} F1 {r.f1:.3f} "
             f"(TP {r.tp}, FP {r.fp}, FN {r.fn})"
         )
+    # With every detection kept, TP counts the labels some detection matches one to one: a confidence
+    # that kept exactly those would reach precision 1 and this recall, and no more.
+    reach = scores[0.0].recall
+    print(f"CULane ceiling of any confidence: R {reach:.3f}, F1 {2 * reach / (1 + reach):.3f}")
     assert n == 33
+    strict, loose = scores[0.75], scores[0.5]
     assert strict.f1 >= 0.58 and strict.precision >= 0.84
     assert loose.f1 >= 0.54
+    assert scores[0.0].tp >= 54  # what the candidates and fits find at all (56 of 112 labels today)
 
 
 def test_tusimple_frames(data_dir):
-    strict = tusimple_score(data_dir, 0.75)
-    loose = tusimple_score(data_dir, 0.5)
-    for name, r in (("0.75", strict), ("0.5", loose)):
-        print(f"TuSimple (6 frames, threshold {name}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}")
+    scores = tusimple_score(data_dir)
+    for t, r in scores.items():
+        per_frame = " ".join(f"{f.accuracy:.2f}" for f in r.frames)
+        print(f"TuSimple (6 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}", per_frame)
+    strict, loose = scores[0.75], scores[0.5]
     assert strict.accuracy >= 0.56 and strict.fp <= 0.05
     assert loose.accuracy >= 0.68 and loose.fn <= 0.36
+    assert scores[0.0].accuracy >= 0.76  # every detection kept: the ceiling of any confidence (0.788 today)
 
 
 def test_development_frames(data_dir):
     labels, images = _lanenet(data_dir)
-    strict = _score_tusimple_like(labels, images, 0.75)
-    loose = _score_tusimple_like(labels, images, 0.5)
-    for name, r in (("0.75", strict), ("0.5", loose)):
-        print(
-            f"TuSimple dev (lanenet, 3 frames, threshold {name}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}"
-        )
-    assert strict.accuracy >= 0.58 and loose.accuracy >= 0.73
+    scores = _score_tusimple_like(labels, images, (0.75, 0.5))
+    for t, r in scores.items():
+        print(f"TuSimple dev (lanenet, 3 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}")
+    assert scores[0.75].accuracy >= 0.58 and scores[0.5].accuracy >= 0.73
 
 
 def test_dataset_cameras_agree_with_the_labels_vanishing_point(data_dir):
