@@ -237,15 +237,14 @@ def estimate_from_frames(
     return VanishingCalibration(camera, best.vanishing_point, best.n_lines, measured)
 
 
-def _host_lane_widths(
-    images: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, opt: VanishingOptions
-) -> list[float]:
-    detector = ClassicalDetector(camera, opt.detector)
-    widths: list[float] = []
-    for image in images:
-        found = [b for b in detector.detect(image, np.random.default_rng(opt.seed)) if b.confidence >= 0.5]
-        widths.extend(_host_lane_width(found))
-    return widths
+def _confident(detector: ClassicalDetector, image: npt.NDArray[np.uint8], seed: int) -> list[ParabolicBoundary]:
+    """The boundaries a calibration trusts: confidence 0.5 or more."""
+    return [b for b in detector.detect(image, np.random.default_rng(seed)) if b.confidence >= 0.5]
+
+
+def _scaled_to_lane_width(camera: CameraModel, lane_width_m: float, measured_m: float) -> CameraModel:
+    """The road's lateral scale is proportional to the height: ``h ← h · W_true / W_measured``."""
+    return camera.with_changes(height_m=float(np.clip(camera.height_m * lane_width_m / measured_m, 0.5, 5.0)))
 
 
 def _height_from_lane_width(
@@ -262,20 +261,22 @@ def _height_from_lane_width(
     spacing of boundaries) judge the boundaries in the current camera's metres.  None when no frame
     shows both host boundaries: the height is then left as it was.
     """
-    measured: float | None = None
+    measured = _measured_lane_width(images, camera, opt)
     for _ in range(max_rounds):
-        widths = _host_lane_widths(images, camera, opt)
-        if not widths:
-            return camera, None
-        measured = float(np.median(widths))
-        if abs(measured / lane_width_m - 1.0) <= tolerance:
+        if measured is None or abs(measured / lane_width_m - 1.0) <= tolerance:
             break
-        camera = camera.with_changes(height_m=float(np.clip(camera.height_m * lane_width_m / measured, 0.5, 5.0)))
-        measured = None  # measured with the camera before this change
-    if measured is None:
-        widths = _host_lane_widths(images, camera, opt)
-        measured = float(np.median(widths)) if widths else None
+        camera = _scaled_to_lane_width(camera, lane_width_m, measured)
+        measured = _measured_lane_width(images, camera, opt)
     return camera, measured
+
+
+def _measured_lane_width(
+    images: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, opt: VanishingOptions
+) -> float | None:
+    """The median host-lane width over the frames that show both host boundaries, in this camera's metres."""
+    detector = ClassicalDetector(camera, opt.detector)
+    widths = [w for image in images for w in _host_lane_width(_confident(detector, image, opt.seed))]
+    return float(np.median(widths)) if widths else None
 
 
 def _refine_from(
@@ -287,7 +288,7 @@ def _refine_from(
         lines: list[FloatArray] = []
         widths: list[float] = []
         for image in images:
-            found = [b for b in detector.detect(image, np.random.default_rng(opt.seed)) if b.confidence >= 0.5]
+            found = _confident(detector, image, opt.seed)
             lines.extend(_image_lines(camera, found, opt.x_line))
             widths.extend(_host_lane_width(found))
         hit = intersect_lines(lines)
@@ -298,8 +299,7 @@ def _refine_from(
         try:
             camera = _with_vanishing_point(camera, *point)
             if opt.lane_width_m is not None and measured is not None:
-                height = float(np.clip(camera.height_m * opt.lane_width_m / measured, 0.5, 5.0))
-                camera = camera.with_changes(height_m=height)
+                camera = _scaled_to_lane_width(camera, opt.lane_width_m, measured)
         except ConfigError:  # a vanishing point that no plausible camera has: this start failed
             return result
         result = VanishingCalibration(camera, point, n_lines, measured)
