@@ -53,7 +53,12 @@ def _run_and_kill(proc: subprocess.Popen[str], rng: random.Random, max_delay_s: 
         err = proc.stderr.read() if proc.stderr else ""
     if not killed:
         assert proc.returncode == 0, err
-    return killed, [first.strip(), *out.splitlines()]
+    lines = out.splitlines()
+    if killed and out and not out.endswith("\n"):
+        # Killed in the middle of printing a line: that step was not reported (print() writes its
+        # words one by one, so the kill can land between them: a CI run once read "put" with nothing after it).
+        lines = lines[:-1]
+    return killed, [first.strip(), *lines]
 
 
 class OutboxModel:
