@@ -64,6 +64,7 @@ class Fitted:
     cap: float = 1.0  # the most confidence the way it was found allows (see fill_in)
     agreement: float = 1.0  # factor for how well its heading agrees with the others' (heading_agreement)
     grid: float = 0.0  # confidence lent by the lane grid of the other boundaries (lane_grid_support)
+    marked: float | None = None  # m of road marked, where the support is not paint (raised markers)
 
     @cached_property
     def x_min(self) -> float:
@@ -86,6 +87,8 @@ class Fitted:
         return coverage(self.support, self.x_min, self.x_max)
 
     def covered_length(self) -> float:
+        if self.marked is not None:
+            return self.marked
         return self.strength * (self.x_max - self.x_min)
 
 

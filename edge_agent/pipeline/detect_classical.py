@@ -27,7 +27,7 @@ from edge_agent.pipeline.boundary_set import (
     to_boundaries,
 )
 from edge_agent.pipeline.candidates import CandidateConfig, Candidates, RidgeMap, candidates_of_map, ridge_map
-from edge_agent.pipeline.fill_in import FillInConfig, Response, fill_in
+from edge_agent.pipeline.fill_in import FillInConfig, Response, fill_in, lane_width, predicted_offsets, road_shape
 from edge_agent.pipeline.parabola import (
     FitConfig,
     PointSet,
@@ -38,6 +38,7 @@ from edge_agent.pipeline.parabola import (
     sequential_msac,
 )
 from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
+from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines
 from edge_agent.pipeline.types import ParabolicBoundary
 
 
@@ -50,6 +51,7 @@ class ClassicalConfig:
     boundary_set: BoundarySetConfig = field(default_factory=BoundarySetConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
     fill_in: FillInConfig = field(default_factory=FillInConfig)
+    markers: MarkerConfig = field(default_factory=MarkerConfig)
     strategy: str = "parallel"  # "parallel": shape search + MSAC per corridor; "sequential": plain MSAC
     seed: int = 0
     luma_levels: tuple[int, int] = FULL_RANGE  # black and white of single-channel frames (video luma: 16, 235)
@@ -72,6 +74,7 @@ class ClassicalDetector:
         self.last_shape: tuple[float, float, float] | None = None  # (A, B, K) of the last full search
         self._thresholds: npt.NDArray[np.float64] | None = None
         self._last_ridge: RidgeMap | None = None  # the last frame's, for the sensitive pass
+        self._last_grey: npt.NDArray[np.uint8] | None = None  # the last frame's grid image, for the markers
         self._response: Response | None = None
 
     def candidates(self, image: npt.NDArray[np.uint8], reuse_noise: bool = False) -> Candidates:
@@ -79,9 +82,10 @@ class ClassicalDetector:
         last frame's detection thresholds."""
         cached = self._thresholds if reuse_noise else None
         cfg = self.config.candidates
-        ridge = ridge_map(self.grid, self.grid.sample(image, self.config.luma_levels), cfg)
+        grey = self.grid.sample(image, self.config.luma_levels)
+        ridge = ridge_map(self.grid, grey, cfg)
         cands, self._thresholds, _ = candidates_of_map(self.grid, ridge, cfg, cached)
-        self._last_ridge, self._response = ridge, None
+        self._last_ridge, self._last_grey, self._response = ridge, grey, None
         return cands
 
     def _frame_response(self) -> Response:
@@ -145,6 +149,8 @@ class ClassicalDetector:
         if self.config.fill_in.enabled and self._last_ridge is not None:
             fits = self._fill_in(fits, known)
         fits = heading_agreement(fits, self.config.boundary_set, [*known, *fits])
+        if self.config.markers.enabled and self._last_grey is not None:
+            fits = self._raised_markers(fits, known)
         return lane_grid_support(fits, self.config.boundary_set, self.row_sigma, [*known, *fits])
 
     def _fill_in(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
@@ -161,6 +167,32 @@ class ClassicalDetector:
             if not any(f is r for r in reliable) and all(abs(f.params[2] - e.params[2]) >= sep for e in extra)
         ]  # fmt: skip
         return sorted([*reliable, *weak, *extra], key=lambda f: -float(f.params[2]))
+
+    def _raised_markers(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
+        """Lines of raised markers where the lane-width prior says a boundary is missing and none was found."""
+        cfg = self.config
+        bs = cfg.boundary_set
+        reliable = [*known, *(f for f in fits if confidence(f, bs, self.row_sigma) >= cfg.fill_in.reliable)]
+        assert self._last_grey is not None
+        offsets = np.array([float(f.params[2]) for f in reliable])
+        if not predicted_offsets(offsets, lane_width(offsets, cfg.fill_in), float(self.grid.ys[0]), cfg.fill_in):
+            return fits  # no boundary missing (the usual case in video): no search
+        # Parallel to the reliable boundaries, or to the camera's axis without them (its yaw comes from
+        # the vanishing point); the fan of headings covers the rest.
+        shape = road_shape(reliable, (0.0, 0.0, 0.0))
+        grey, sep = self._last_grey, bs.min_separation
+        lines = marker_lines(self.grid, grey, shape, self._row_length, cfg.markers, cfg.fit, sep)
+        out = list(fits)
+        floor = cfg.markers.replaces_below
+        for line in heading_agreement(lines, bs, reliable) if reliable else lines:
+            if any(_conflict(line, k, bs) for k in known):
+                continue
+            # Only where no paint is: paint, even weak, localises better than dots.  What is all but
+            # ruled out (a vehicle edge across the lanes) does not count as paint.
+            rivals = [f for f in out if _conflict(line, f, bs)]
+            if all(confidence(f, bs, self.row_sigma) < floor for f in rivals):
+                out = [f for f in out if not any(f is r for r in rivals)] + [line]
+        return sorted(out, key=lambda f: -float(f.params[2]))
 
     def _fit_corridors(
         self, pts: PointSet, rng: np.random.Generator, shape_prior: tuple[float, float, float] | None

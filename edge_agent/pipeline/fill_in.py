@@ -224,7 +224,7 @@ def fill_in(
             hit = _peak(us, significance, centre, config.window * width, config.min_significance)
             if hit is None or any(abs(hit - o) < min_separation for o in offsets):
                 continue
-            boundary = _boundary_at(grid, response, shape, hit, row_length, config, fit)
+            boundary = boundary_at(grid, response, shape, hit, row_length, config, fit)
             if boundary is None:
                 continue
             s = float(significance[int(np.argmin(np.abs(us - hit)))])
@@ -247,7 +247,7 @@ def _peak(us: FloatArray, significance: FloatArray, centre: float, half: float, 
     return float(us[i]) if significance[i] >= minimum else None
 
 
-def _boundary_at(
+def boundary_at(
     grid: GroundGrid,
     response: Response,
     shape: Shape,

@@ -135,8 +135,8 @@ def test_tusimple_frames(data_dir):
         print(f"TuSimple (6 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}", per_frame)
     strict, loose = scores[0.75], scores[0.5]
     assert strict.accuracy >= 0.56 and strict.fp <= 0.05
-    assert loose.accuracy >= 0.68 and loose.fn <= 0.36
-    assert scores[0.0].accuracy >= 0.76  # every detection kept: the ceiling of any confidence (0.788 today)
+    assert loose.accuracy >= 0.77 and loose.fn <= 0.27  # 0.788: the raised-marker lines of frame 4 count
+    assert scores[0.0].accuracy >= 0.83  # every detection kept: the ceiling of any confidence (0.854 today)
 
 
 def test_development_frames(data_dir):

@@ -1,0 +1,178 @@
+"""Lines of raised pavement markers: rows of small bright dots, found where they line up.
+
+Much of the US's concrete is marked with Botts' dots and retroreflective markers instead of paint: a
+dot is a few pixels, the gaps between groups are metres long, and the concrete around them carries
+bright streaks along the road (tining, polished wheel paths).  The ridge filter responds to the
+streaks as strongly as to the dots, so the candidates never make a line of them.  Here:
+
+1. **Spot response.** A cell counts when it is brighter than its neighbours both across *and* along
+   the road: ``min(I − I(±across), I − I(±along))``.  Streaks along the road and painted lines are
+   bright across but not along, so they give nothing (a dash only at its two ends); a dot gives its
+   full contrast.  It is put in units of the local noise (per band of rows) and capped, so one bright
+   object cannot dominate.
+2. **Line profile.** The response is averaged along ``y = A x² + B x + u (1 + K x)`` for every offset
+   ``u`` and a fan of headings ``B`` (:func:`fill_in.line_profile`): aligned dots add up, scattered
+   specks do not.  Per offset the best heading counts.
+3. Profile peaks that stand ``min_significance`` robust deviations above the median, at least a
+   lane-width prior apart, become boundaries: per grid row the strongest spot near the line is a point,
+   fitted with the shape's curvature and the peak's heading as priors.  Their confidence is capped as
+   the sensitive pass caps its own (``1 − 2^(−s / half_significance)``): the dots are found because a
+   line of them was searched for.
+
+Pure array code over the bird's-eye grid; the detector runs it only on full searches that leave a
+lane boundary missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+from scipy.ndimage import maximum_filter1d
+
+from edge_agent.pipeline.birdseye import GroundGrid
+from edge_agent.pipeline.boundary_set import Fitted
+from edge_agent.pipeline.fill_in import FillInConfig, Response, Shape, boundary_at, line_profile
+from edge_agent.pipeline.parabola import FitConfig
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MarkerConfig:
+    enabled: bool = True
+    across_m: float = 0.18  # m to the lateral neighbours: beyond a dot's ~0.10 m width
+    along_m: float = 0.30  # m to the neighbours along the road
+    along_min_rows: int = 3  # and at least this many grid rows: a far dot is blurred over its neighbour rows
+    noise_band_rows: int = 10
+    z_cap: float = 4.0  # noise levels a cell counts for at most
+    heading_fan: float = 0.06  # rad either side of the road shape's heading
+    heading_step: float = 0.01
+    min_significance: float = 6.0  # robust deviations of the best heading's profile peak
+    min_rows_seen: int = 20  # grid rows a profile must cover to count
+    max_gap_m: float = 6.0  # m: markers at most this far apart mark the road between them
+    half_significance: float = 4.0  # confidence cap 1 − 2^(−s/4): 0.65 at 6, 0.75 at 8 ...
+    max_confidence: float = 0.7  # ... and never more: alone, a line of dots stays below the 0.75 threshold
+    replaces_below: float = 0.25  # a line of markers takes the place of boundaries less confident than this
+    min_markers: int = 3  # separate markers (support more than 1 m apart) a line needs
+    min_extent_m: float = 10.0
+    points: FillInConfig = field(default_factory=lambda: FillInConfig(point_z=2.0, min_rows=6))
+
+    def confidence_cap(self, significance: float) -> float:
+        return float(min(self.max_confidence, 1.0 - 2.0 ** (-significance / self.half_significance)))
+
+
+def _shifted(a: FloatArray, rows: npt.NDArray[np.int64] | int, cols: npt.NDArray[np.int64] | int) -> FloatArray:
+    """``a`` read ``rows`` rows and ``cols`` columns away (each per row, or one for all); NaN beyond the edges."""
+    n_rows, n_cols = a.shape
+    r = np.arange(n_rows)[:, None] + np.broadcast_to(np.asarray(rows), (n_rows,))[:, None]
+    c = np.arange(n_cols)[None, :] + np.broadcast_to(np.asarray(cols), (n_rows,))[:, None]
+    inside = (r >= 0) & (r < n_rows) & (c >= 0) & (c < n_cols)
+    out = a[np.clip(r, 0, n_rows - 1), np.clip(c, 0, n_cols - 1)]
+    return np.where(inside, out, np.nan)
+
+
+def spot_response(grid: GroundGrid, grey: npt.NDArray[np.uint8], shape: Shape, config: MarkerConfig) -> Response:
+    """Brighter than the neighbours across and along the road, in noise units, capped (-1: cannot look).
+
+    "Along" follows the road ``shape``, so that a line slanted on the grid is not a row of spots.
+    """
+    img = np.where(grid.valid, grey.astype(np.float64), np.nan)
+    across = max(1, round(config.across_m / grid.dy))
+    along = np.clip(np.rint(config.along_m / np.maximum(grid.row_lengths, 1e-3)), config.along_min_rows, None)
+    along = along.astype(np.int64)
+    a, b, _ = shape
+    x = grid.xs
+    forward = []
+    for sign in (1, -1):
+        target = np.clip(np.arange(len(x)) + sign * along, 0, len(x) - 1)
+        drift = ((a * x[target] + b) * x[target] - (a * x + b) * x) / grid.dy  # columns the road moves
+        forward.append(img - _shifted(img, target - np.arange(len(x)), np.rint(drift).astype(np.int64)))
+    lateral = [img - _shifted(img, 0, across), img - _shifted(img, 0, -across)]
+    with np.errstate(invalid="ignore"):
+        spot = np.min(np.stack([*lateral, *forward]), axis=0)
+    seen = np.isfinite(spot)
+    # Noise: the spread of the plain lateral difference, which texture and noise set, per band of rows.
+    noise = np.full(len(img), np.nan)
+    for start in range(0, len(img), config.noise_band_rows):
+        band = lateral[0][start : start + config.noise_band_rows]
+        values = band[np.isfinite(band)]
+        if values.size >= 40:
+            noise[start : start + config.noise_band_rows] = 1.4826 * np.median(np.abs(values - np.median(values)))
+    noise = np.where(np.isfinite(noise), noise, np.nanmedian(noise) if np.isfinite(noise).any() else 1.0)
+    z = np.clip(np.nan_to_num(spot, nan=0.0) / np.maximum(noise, 1.0)[:, None], 0.0, config.z_cap)
+    z = np.where(seen, z, -1.0).astype(np.float32)
+    pooled = np.asarray(maximum_filter1d(z, 3, axis=1), dtype=np.float32)
+    pooled[~seen] = -1.0
+    return Response(z, pooled)
+
+
+def _significance(profile: FloatArray, count_ok: npt.NDArray[np.bool_]) -> FloatArray:
+    finite = np.isfinite(profile) & count_ok
+    if finite.sum() < 20:
+        return np.full(profile.shape, -np.inf)
+    median = float(np.median(profile[finite]))
+    spread = 1.4826 * float(np.median(np.abs(profile[finite] - median))) + 1e-6
+    return np.where(finite, (profile - median) / spread, -np.inf)
+
+
+def marker_lines(
+    grid: GroundGrid,
+    grey: npt.NDArray[np.uint8],
+    shape: Shape,
+    row_length: FloatArray,
+    config: MarkerConfig,
+    fit: FitConfig,
+    min_separation: float,
+) -> list[Fitted]:
+    """Boundaries made of raised markers in one grid image, strongest first."""
+    response = spot_response(grid, grey, shape, config)
+    y_half = float(grid.ys[0])
+    us = np.arange(-y_half, y_half + 1e-9, grid.dy)
+    a, b, k = shape
+    headings = b + np.arange(-config.heading_fan, config.heading_fan + 1e-9, config.heading_step)
+    rows_seen = _rows_seen(grid, response, shape, us)
+    sig = np.stack([
+        _significance(line_profile(grid, response, (a, h, k), us), rows_seen >= config.min_rows_seen)
+        for h in headings
+    ])  # fmt: skip
+    best = np.argmax(sig, axis=0)
+    top = sig[best, np.arange(len(us))]
+    found: list[Fitted] = []
+    taken: list[float] = []
+    for i in np.argsort(-top):
+        s = float(top[i])
+        if s < config.min_significance:
+            break
+        u = float(us[i])
+        if any(abs(u - t) < min_separation for t in taken):
+            continue
+        taken.append(u)
+        line_shape = (a, float(headings[best[i]]), k)
+        boundary = boundary_at(grid, response, line_shape, u, row_length, config.points, fit)
+        if boundary is not None and _enough_markers(boundary, config):
+            found.append(replace(boundary, cap=config.confidence_cap(s), marked=marked_length(boundary, config)))
+    return found
+
+
+def _enough_markers(line: Fitted, config: MarkerConfig) -> bool:
+    x = np.unique(line.support.x)
+    markers = 1 + int((np.diff(x) > 1.0).sum())
+    return markers >= config.min_markers and float(x[-1] - x[0]) >= config.min_extent_m
+
+
+def marked_length(line: Fitted, config: MarkerConfig) -> float:
+    """Road length between neighbouring markers no more than ``max_gap_m`` apart: what the markers mark."""
+    gaps = np.diff(np.unique(line.support.x))
+    return float(gaps[gaps <= config.max_gap_m].sum())
+
+
+def _rows_seen(grid: GroundGrid, response: Response, shape: Shape, us: FloatArray) -> npt.NDArray[np.int64]:
+    """Grid rows where the straight-ahead line at each offset is inside the image (a profile's support)."""
+    a, b, k = shape
+    x = grid.xs[:, None]
+    cols = np.rint((grid.ys[0] - (a * x * x + b * x + us[None, :] * (1.0 + k * x))) / grid.dy).astype(np.int64)
+    inside = (cols >= 0) & (cols < response.z.shape[1])
+    vals = response.z[np.arange(len(grid.xs))[:, None], np.clip(cols, 0, response.z.shape[1] - 1)]
+    return np.asarray((inside & (vals >= 0)).sum(axis=0))

@@ -1,0 +1,123 @@
+"""Lines of raised pavement markers: the spot response, the line search and its place in the detector."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+import edge_agent.pipeline.detect_classical as detect_classical
+from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
+from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, spot_response
+from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
+from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, Marking, Road, four_lines, render
+
+CAMERA = SIM_CAMERA.scaled(512 / 1920)  # 512x384: a dot is a few pixels, as in the TuSimple sample
+LANE = 3.65
+
+
+def _dots(c: float) -> Marking:
+    """Botts' dots: 0.12 m markers every 1.2 m."""
+    return Marking(c, dashed=True, width=0.12, dash=(0.12, 1.08))
+
+
+def _streak(c: float) -> Marking:
+    """A polished wheel path: a faint bright band along the road, which the ridge filter also sees."""
+    return Marking(c, width=0.3, paint=118)
+
+
+def _detect(image: np.ndarray, markers: bool):
+    config = ClassicalConfig(markers=MarkerConfig(enabled=markers))
+    return ClassicalDetector(CAMERA, config).detect(image, np.random.default_rng(0))
+
+
+def _along(z: np.ndarray, ys: np.ndarray, c: float) -> float:
+    """Mean over the rows of the strongest spot response within 0.1 m of offset c."""
+    band = z[:, np.abs(ys - c) < 0.1]
+    band = np.where(band < 0, np.nan, band)
+    rows = np.isfinite(band).any(axis=1)
+    return float(np.nanmax(band[rows], axis=1).mean())
+
+
+def test_spot_response_is_strongest_on_dots():
+    image = render(CAMERA, Road((_dots(1.8), Marking(-1.8), _streak(0.0)), noise=3.0))
+    detector = ClassicalDetector(CAMERA)
+    detector.candidates(image)
+    assert detector._last_grey is not None
+    z = spot_response(detector.grid, detector._last_grey, (0.0, 0.0, 0.0), MarkerConfig()).z
+    ys = detector.grid.ys
+    dots, line, streak, road = (_along(z, ys, c) for c in (1.8, -1.8, 0.0, 3.5))
+    assert dots > 3 * streak and streak < 2 * road  # a wheel path is bright across only
+    # A thin solid line sampled at 512 px flickers from row to row (pixel phase), so it is not zero;
+    # the dots still stand above it.
+    assert dots > line
+
+
+def _frame_4(data_dir: Path):
+    """TuSimple's raised-marker frame (clips/0313-1/14900): host lane marked by Botts' dots on concrete."""
+    root = data_dir / "tusimple_512x288"
+    labels = [json.loads(line) for line in (root / "label_data_1280x720_original.json").read_text().splitlines()]
+    images = [cv2.imread(str(root / lab["raw_file"])) for lab in labels]
+    camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
+    k = next(i for i, lab in enumerate(labels) if "14900" in lab["raw_file"])
+    return camera, images[k], labels[k]
+
+
+def _label_lines(camera, label) -> list[tuple[float, float]]:
+    """Each labelled lane as y = c + b x in the vehicle frame (labels at 1280x720, the frame x0.4)."""
+    out = []
+    for lane in label["lanes"]:
+        px = np.array([(x * 0.4, y * 0.4) for x, y in zip(lane, label["h_samples"], strict=True) if x >= 0])
+        ground = camera.image_to_vehicle(px)
+        ok = np.isfinite(ground).all(axis=1) & (ground[:, 0] > 3) & (ground[:, 0] < 60)
+        a, b = np.polyfit(ground[ok, 0], ground[ok, 1], 1)
+        out.append((float(b), float(a)))
+    return out
+
+
+def test_the_dots_of_a_real_concrete_highway_are_found(data_dir):
+    camera, image, label = _frame_4(data_dir)
+    host = [line for line in _label_lines(camera, label) if abs(line[0]) < 2.5]
+    assert len(host) == 2
+
+    def on(b, line) -> bool:  # within 0.3 m of the labelled lane at 10 and 20 m
+        return all(abs(b.lateral(x) - (line[0] + line[1] * x)) < 0.3 for x in (10.0, 20.0))
+
+    without = _detect_with(camera, image, markers=False)
+    assert not any(on(b, line) for b in without for line in host)
+    found = _detect_with(camera, image, markers=True)
+    for line in host:
+        near = [b for b in found if on(b, line)]
+        assert len(near) == 1
+        assert 0.5 <= near[0].confidence < 0.75  # alone, below the threshold
+
+
+def _detect_with(camera, image, markers: bool):
+    config = ClassicalConfig(markers=MarkerConfig(enabled=markers))
+    return ClassicalDetector(camera, config).detect(image, np.random.default_rng(0))
+
+
+def test_marker_lines_need_several_markers():
+    image = render(CAMERA, Road((Marking(0.5 * LANE, dashed=True, width=0.12, dash=(0.12, 30.0)),), noise=5.0))
+    detector = ClassicalDetector(CAMERA)
+    detector.candidates(image)
+    assert detector._last_grey is not None
+    cfg = detector.config
+    lines = marker_lines(
+        detector.grid, detector._last_grey, (0.0, 0.0, 0.0), detector._row_length, cfg.markers, cfg.fit, 2.0
+    )
+    assert lines == []
+
+
+def test_paint_only_roads_are_left_as_they_were(monkeypatch):
+    image = render(CAMERA, Road(four_lines(), noise=5.0))
+    assert [(round(b.c, 3), round(b.confidence, 3)) for b in _detect(image, markers=True)] == [
+        (round(b.c, 3), round(b.confidence, 3)) for b in _detect(image, markers=False)
+    ]
+    calls = []
+    monkeypatch.setattr(detect_classical, "marker_lines", lambda *a, **k: calls.append(1) or [])
+    small = SIM_CAMERA.scaled(0.5)
+    ClassicalDetector(small).detect(render(small, Road(four_lines(), noise=5.0)), np.random.default_rng(0))
+    assert calls == []  # every boundary found: the search does not run
