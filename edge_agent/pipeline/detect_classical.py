@@ -153,10 +153,15 @@ class ClassicalDetector:
             fits = self._raised_markers(fits, known)
         return lane_grid_support(fits, self.config.boundary_set, self.row_sigma, [*known, *fits])
 
+    def _reliable(self, fits: list[Fitted]) -> list[Fitted]:
+        """The boundaries confident enough to predict the others (the sensitive pass, the marker search)."""
+        bs, floor = self.config.boundary_set, self.config.fill_in.reliable
+        return [f for f in fits if confidence(f, bs, self.row_sigma) >= floor]
+
     def _fill_in(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
         """The sensitive pass around the reliable boundaries; what it finds replaces weak ones it overlaps."""
         cfg = self.config
-        reliable = [f for f in fits if confidence(f, cfg.boundary_set, self.row_sigma) >= cfg.fill_in.reliable]
+        reliable = self._reliable(fits)
         extra = fill_in(
             self.grid, self._frame_response, [*known, *reliable], self.last_shape or (0.0, 0.0, 0.0), self._row_length,
             cfg.fill_in, cfg.fit, cfg.boundary_set.min_separation,
@@ -172,7 +177,7 @@ class ClassicalDetector:
         """Lines of raised markers where the lane-width prior says a boundary is missing and none was found."""
         cfg = self.config
         bs = cfg.boundary_set
-        reliable = [*known, *(f for f in fits if confidence(f, bs, self.row_sigma) >= cfg.fill_in.reliable)]
+        reliable = [*known, *self._reliable(fits)]
         assert self._last_grey is not None
         offsets = np.array([float(f.params[2]) for f in reliable])
         if not predicted_offsets(offsets, lane_width(offsets, cfg.fill_in), float(self.grid.ys[0]), cfg.fill_in):

@@ -60,7 +60,12 @@ class FillInConfig:
     half_significance: float = 4.0
 
     def confidence_cap(self, significance: float) -> float:
-        return float(1.0 - 2.0 ** (-significance / self.half_significance))
+        return significance_cap(significance, self.half_significance)
+
+
+def significance_cap(significance: float, half_significance: float) -> float:
+    """``1 − 2^(−s / half)``: the confidence a peak ``s`` robust deviations high allows (0.5 at ``half``)."""
+    return float(1.0 - 2.0 ** (-significance / half_significance))
 
 
 @dataclass(frozen=True)
@@ -104,8 +109,9 @@ def road_shape(fits: list[Fitted], fallback: Shape) -> Shape:
     return a, float(np.average(p[:, 1] - k * p[:, 2], weights=w)), k
 
 
-def line_profile(grid: GroundGrid, response: Response, shape: Shape, us: FloatArray) -> FloatArray:
-    """Mean (pooled) response along ``y = A x² + B x + u (1 + K x)`` for every offset ``u`` (rows equally)."""
+def line_profile(grid: GroundGrid, response: Response, shape: Shape, us: FloatArray, min_rows: int = 1) -> FloatArray:
+    """Mean (pooled) response along ``y = A x² + B x + u (1 + K x)`` for every offset ``u`` (rows equally);
+    NaN where the line crosses fewer than ``min_rows`` rows the filter could look at."""
     a, b, k = shape
     x = grid.xs[:, None]
     cols = np.rint((grid.ys[0] - (a * x * x + b * x + us[None, :] * (1.0 + k * x))) / grid.dy).astype(np.int64)
@@ -115,7 +121,18 @@ def line_profile(grid: GroundGrid, response: Response, shape: Shape, us: FloatAr
     seen = inside & (vals >= 0)
     count = seen.sum(axis=0)
     total = np.where(seen, vals, 0.0).sum(axis=0)
-    return np.asarray(np.where(count > 0, total / np.maximum(count, 1), np.nan))
+    return np.asarray(np.where(count >= max(min_rows, 1), total / np.maximum(count, 1), np.nan))
+
+
+def robust_significance(profile: FloatArray, min_values: int = 20) -> FloatArray:
+    """Robust deviations of each profile value above the profile's median; -inf where it is NaN, and
+    everywhere when fewer than ``min_values`` values are known."""
+    finite = np.isfinite(profile)
+    if finite.sum() < min_values:
+        return np.full(profile.shape, -np.inf)
+    median = float(np.median(profile[finite]))
+    spread = 1.4826 * float(np.median(np.abs(profile[finite] - median))) + 1e-6
+    return np.where(finite, (profile - median) / spread, -np.inf)
 
 
 def lane_width(offsets: FloatArray, config: FillInConfig) -> float:
@@ -205,12 +222,9 @@ def fill_in(
     response = response_of_frame()
     us = np.arange(-y_half, y_half + 1e-9, grid.dy)
     profile = line_profile(grid, response, shape, us)
-    finite = np.isfinite(profile)
-    if finite.sum() < 20:
+    significance = robust_significance(profile)
+    if not np.isfinite(significance).any():
         return []
-    median = float(np.median(profile[finite]))
-    spread = 1.4826 * float(np.median(np.abs(profile[finite] - median))) + 1e-6
-    significance = np.where(finite, (profile - median) / spread, -np.inf)
     found: list[Fitted] = []
     tried: list[float] = []
     for _ in range(config.rounds):

@@ -16,8 +16,9 @@ streaks as strongly as to the dots, so the candidates never make a line of them.
 3. Profile peaks that stand ``min_significance`` robust deviations above the median, at least a
    lane-width prior apart, become boundaries: per grid row the strongest spot near the line is a point,
    fitted with the shape's curvature and the peak's heading as priors.  Their confidence is capped as
-   the sensitive pass caps its own (``1 − 2^(−s / half_significance)``): the dots are found because a
-   line of them was searched for.
+   the sensitive pass caps its own (``1 − 2^(−s / half_significance)``), and at ``max_confidence``
+   below the detection threshold: the dots are found because a line of them was searched for, and
+   alone they pass only with the lane grid's support.
 
 Pure array code over the bird's-eye grid; the detector runs it only on full searches that leave a
 lane boundary missing.
@@ -33,7 +34,15 @@ from scipy.ndimage import maximum_filter1d
 
 from edge_agent.pipeline.birdseye import GroundGrid
 from edge_agent.pipeline.boundary_set import Fitted
-from edge_agent.pipeline.fill_in import FillInConfig, Response, Shape, boundary_at, line_profile
+from edge_agent.pipeline.fill_in import (
+    FillInConfig,
+    Response,
+    Shape,
+    boundary_at,
+    line_profile,
+    robust_significance,
+    significance_cap,
+)
 from edge_agent.pipeline.parabola import FitConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -60,7 +69,7 @@ class MarkerConfig:
     points: FillInConfig = field(default_factory=lambda: FillInConfig(point_z=2.0, min_rows=6))
 
     def confidence_cap(self, significance: float) -> float:
-        return float(min(self.max_confidence, 1.0 - 2.0 ** (-significance / self.half_significance)))
+        return min(self.max_confidence, significance_cap(significance, self.half_significance))
 
 
 def _shifted(a: FloatArray, rows: npt.NDArray[np.int64] | int, cols: npt.NDArray[np.int64] | int) -> FloatArray:
@@ -108,15 +117,6 @@ def spot_response(grid: GroundGrid, grey: npt.NDArray[np.uint8], shape: Shape, c
     return Response(z, pooled)
 
 
-def _significance(profile: FloatArray, count_ok: npt.NDArray[np.bool_]) -> FloatArray:
-    finite = np.isfinite(profile) & count_ok
-    if finite.sum() < 20:
-        return np.full(profile.shape, -np.inf)
-    median = float(np.median(profile[finite]))
-    spread = 1.4826 * float(np.median(np.abs(profile[finite] - median))) + 1e-6
-    return np.where(finite, (profile - median) / spread, -np.inf)
-
-
 def marker_lines(
     grid: GroundGrid,
     grey: npt.NDArray[np.uint8],
@@ -132,9 +132,10 @@ def marker_lines(
     us = np.arange(-y_half, y_half + 1e-9, grid.dy)
     a, b, k = shape
     headings = b + np.arange(-config.heading_fan, config.heading_fan + 1e-9, config.heading_step)
-    rows_seen = _rows_seen(grid, response, shape, us)
+    # Offsets whose straight-ahead line crosses enough rows the filter sees count, at every heading.
+    counted = np.isfinite(line_profile(grid, response, shape, us, config.min_rows_seen))
     sig = np.stack([
-        _significance(line_profile(grid, response, (a, h, k), us), rows_seen >= config.min_rows_seen)
+        robust_significance(np.where(counted, line_profile(grid, response, (a, h, k), us), np.nan))
         for h in headings
     ])  # fmt: skip
     best = np.argmax(sig, axis=0)
@@ -166,13 +167,3 @@ def marked_length(line: Fitted, config: MarkerConfig) -> float:
     """Road length between neighbouring markers no more than ``max_gap_m`` apart: what the markers mark."""
     gaps = np.diff(np.unique(line.support.x))
     return float(gaps[gaps <= config.max_gap_m].sum())
-
-
-def _rows_seen(grid: GroundGrid, response: Response, shape: Shape, us: FloatArray) -> npt.NDArray[np.int64]:
-    """Grid rows where the straight-ahead line at each offset is inside the image (a profile's support)."""
-    a, b, k = shape
-    x = grid.xs[:, None]
-    cols = np.rint((grid.ys[0] - (a * x * x + b * x + us[None, :] * (1.0 + k * x))) / grid.dy).astype(np.int64)
-    inside = (cols >= 0) & (cols < response.z.shape[1])
-    vals = response.z[np.arange(len(grid.xs))[:, None], np.clip(cols, 0, response.z.shape[1] - 1)]
-    return np.asarray((inside & (vals >= 0)).sum(axis=0))
