@@ -7,7 +7,7 @@ The default of the project (no model file needed).  One :class:`ClassicalDetecto
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -38,7 +38,7 @@ from edge_agent.pipeline.parabola import (
     sequential_msac,
 )
 from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
-from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines
+from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, spot_response
 from edge_agent.pipeline.types import ParabolicBoundary
 
 
@@ -150,6 +150,7 @@ class ClassicalDetector:
             fits = self._fill_in(fits, known)
         fits = heading_agreement(fits, self.config.boundary_set, [*known, *fits])
         if self.config.markers.enabled and self._last_grey is not None:
+            fits = self._marker_evidence(fits)
             fits = self._raised_markers(fits, known)
         return lane_grid_support(fits, self.config.boundary_set, self.row_sigma, [*known, *fits])
 
@@ -172,6 +173,20 @@ class ClassicalDetector:
             if not any(f is r for r in reliable) and all(abs(f.params[2] - e.params[2]) >= sep for e in extra)
         ]  # fmt: skip
         return sorted([*reliable, *weak, *extra], key=lambda f: -float(f.params[2]))
+
+    def _marker_evidence(self, fits: list[Fitted]) -> list[Fitted]:
+        """Boundaries of sparse support whose line is a row of raised markers: the road they mark counts."""
+        cfg = self.config.markers
+        sparse = [f for f in fits if f.marked is None and f.strength < cfg.sparse_below]
+        if not sparse:
+            return fits
+        assert self._last_grey is not None
+        response = spot_response(self.grid, self._last_grey, road_shape(sparse, (0.0, 0.0, 0.0)), cfg)
+        out = []
+        for f in fits:
+            marked = markers_along(self.grid, response, f, cfg) if any(f is s for s in sparse) else None
+            out.append(replace(f, marked=max(marked, f.covered_length())) if marked is not None else f)
+        return out
 
     def _raised_markers(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
         """Lines of raised markers where the lane-width prior says a boundary is missing and none was found."""

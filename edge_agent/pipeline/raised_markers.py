@@ -18,10 +18,21 @@ streaks as strongly as to the dots, so the candidates never make a line of them.
    fitted with the shape's curvature and the peak's heading as priors.  Their confidence is capped as
    the sensitive pass caps its own (``1 − 2^(−s / half_significance)``), and at ``max_confidence``
    below the detection threshold: the dots are found because a line of them was searched for, and
-   alone they pass only with the lane grid's support.
+   alone they pass only with the lane grid's support.  Their evidence is the road between markers at
+   most ``max_gap_m`` apart.  8 m is one cycle of the common US pattern (groups of four dots every
+   24 ft, 7.3 m), for when only one dot of a group is seen (at 512 px a group is a spot or two), with
+   room for the 10 % a guessed camera height puts on the metres.  Dashes of paint (3 m on 9 m off)
+   stay apart.
+4. **Markers along a fitted boundary** (:func:`markers_along`).  Where the dots are big enough, the
+   ridge filter finds them itself, but the boundary's support is then the dots alone, a third of its
+   length or less.  A row of markers along it (the spot-response profile at its offset standing
+   ``confirm_significance`` robust deviations above parallel lines, with ``min_markers`` markers
+   over ``min_extent_m``) counts the road it marks as above.  5 deviations rather than the search's
+   6, because one given line is tested rather than the best of a search over offsets and headings.
+   Paint keeps its own evidence when that is more.
 
 Pure array code over the bird's-eye grid; the detector runs it only on full searches that leave a
-lane boundary missing.
+lane boundary missing, and step 4 on boundaries of sparse support.
 """
 
 from __future__ import annotations
@@ -60,12 +71,14 @@ class MarkerConfig:
     heading_step: float = 0.01
     min_significance: float = 6.0  # robust deviations of the best heading's profile peak
     min_rows_seen: int = 20  # grid rows a profile must cover to count
-    max_gap_m: float = 6.0  # m: markers at most this far apart mark the road between them
+    max_gap_m: float = 8.0  # m: markers at most this far apart mark the road between them (see the docstring)
     half_significance: float = 4.0  # confidence cap 1 − 2^(−s/4): 0.65 at 6, 0.75 at 8 ...
     max_confidence: float = 0.7  # ... and never more: alone, a line of dots stays below the 0.75 threshold
     replaces_below: float = 0.25  # a line of markers takes the place of boundaries less confident than this
     min_markers: int = 3  # separate markers (support more than 1 m apart) a line needs
     min_extent_m: float = 10.0
+    confirm_significance: float = 5.0  # along a boundary already fitted: one line tested, not a search
+    sparse_below: float = 0.5  # a fitted boundary covering less of its length may be a row of markers
     points: FillInConfig = field(default_factory=lambda: FillInConfig(point_z=2.0, min_rows=6))
 
     def confidence_cap(self, significance: float) -> float:
@@ -152,18 +165,48 @@ def marker_lines(
         taken.append(u)
         line_shape = (a, float(headings[best[i]]), k)
         boundary = boundary_at(grid, response, line_shape, u, row_length, config.points, fit)
-        if boundary is not None and _enough_markers(boundary, config):
+        if boundary is not None and _enough_markers(np.unique(boundary.support.x), config):
             found.append(replace(boundary, cap=config.confidence_cap(s), marked=marked_length(boundary, config)))
     return found
 
 
-def _enough_markers(line: Fitted, config: MarkerConfig) -> bool:
-    x = np.unique(line.support.x)
-    markers = 1 + int((np.diff(x) > 1.0).sum())
+def _enough_markers(x: FloatArray, config: MarkerConfig) -> bool:
+    """Whether sorted positions ``x`` hold enough separate markers (more than 1 m apart) over enough road."""
+    markers = 1 + int((np.diff(x) > 1.0).sum())  # the rows of one dot are one marker
     return markers >= config.min_markers and float(x[-1] - x[0]) >= config.min_extent_m
 
 
 def marked_length(line: Fitted, config: MarkerConfig) -> float:
     """Road length between neighbouring markers no more than ``max_gap_m`` apart: what the markers mark."""
-    gaps = np.diff(np.unique(line.support.x))
-    return float(gaps[gaps <= config.max_gap_m].sum())
+    return _bridged(np.unique(line.support.x), config.max_gap_m)
+
+
+def _bridged(x: FloatArray, max_gap: float) -> float:
+    """The length of the stretches between neighbouring sorted positions ``x`` at most ``max_gap`` apart."""
+    gaps = np.diff(x)
+    return float(gaps[gaps <= max_gap].sum())
+
+
+def markers_along(grid: GroundGrid, response: Response, line: Fitted, config: MarkerConfig) -> float | None:
+    """The road length a row of markers along a fitted boundary marks, or None where no row of them is.
+
+    A boundary the ridge filter found on raised markers has little paint to show (a dot is a few
+    cells), so its evidence would be only the dots' own length.  Along it, a row of markers counts as a
+    line of them does (:func:`marker_lines`): its spot-response profile (along its own shape) stands
+    ``confirm_significance`` robust deviations above parallel lines, and ``min_markers`` markers
+    (spot response of ``points.point_z`` or more on it) lie over ``min_extent_m`` or more.
+    """
+    a, b, c = (float(v) for v in line.params)
+    us = np.arange(-float(grid.ys[0]), float(grid.ys[0]) + 1e-9, grid.dy)
+    sig = robust_significance(line_profile(grid, response, (a, b, 0.0), us, config.min_rows_seen))
+    i = int(np.argmin(np.abs(us - c)))
+    if not float(sig[max(i - 1, 0) : i + 2].max()) >= config.confirm_significance:
+        return None
+    rows = np.flatnonzero((grid.xs >= line.x_min) & (grid.xs <= line.x_max))
+    cols = np.rint((grid.ys[0] - line.lateral(grid.xs[rows])) / grid.dy).astype(np.int64)
+    inside = (cols >= 0) & (cols < response.pooled.shape[1])
+    rows, cols = rows[inside], cols[inside]
+    x = grid.xs[rows[response.pooled[rows, cols] >= config.points.point_z]]  # rows increase with x
+    if x.size == 0 or not _enough_markers(x, config):
+        return None
+    return _bridged(x, config.max_gap_m)

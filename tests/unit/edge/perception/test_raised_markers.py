@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -10,7 +11,7 @@ import numpy as np
 
 import edge_agent.pipeline.detect_classical as detect_classical
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
-from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, spot_response
+from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, spot_response
 from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
 from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, Marking, Road, four_lines, render
 
@@ -55,14 +56,19 @@ def test_spot_response_is_strongest_on_dots():
     assert dots > line
 
 
-def _frame_4(data_dir: Path):
-    """TuSimple's raised-marker frame (clips/0313-1/14900): host lane marked by Botts' dots on concrete."""
+def _tusimple_frame(data_dir: Path, clip: str):
+    """One frame of the TuSimple sample, with the camera estimated from all of them."""
     root = data_dir / "tusimple_512x288"
     labels = [json.loads(line) for line in (root / "label_data_1280x720_original.json").read_text().splitlines()]
     images = [cv2.imread(str(root / lab["raw_file"])) for lab in labels]
     camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
-    k = next(i for i, lab in enumerate(labels) if "14900" in lab["raw_file"])
+    k = next(i for i, lab in enumerate(labels) if f"/{clip}/" in lab["raw_file"])
     return camera, images[k], labels[k]
+
+
+def _frame_4(data_dir: Path):
+    """TuSimple's raised-marker frame (clips/0313-1/14900): host lane marked by Botts' dots on concrete."""
+    return _tusimple_frame(data_dir, "14900")
 
 
 def _label_lines(camera, label) -> list[tuple[float, float]]:
@@ -70,6 +76,8 @@ def _label_lines(camera, label) -> list[tuple[float, float]]:
     out = []
     for lane in label["lanes"]:
         px = np.array([(x * 0.4, y * 0.4) for x, y in zip(lane, label["h_samples"], strict=True) if x >= 0])
+        if len(px) < 2:  # a lane labelled with no point at all
+            continue
         ground = camera.image_to_vehicle(px)
         ok = np.isfinite(ground).all(axis=1) & (ground[:, 0] > 3) & (ground[:, 0] < 60)
         a, b = np.polyfit(ground[ok, 0], ground[ok, 1], 1)
@@ -82,16 +90,47 @@ def test_the_dots_of_a_real_concrete_highway_are_found(data_dir):
     host = [line for line in _label_lines(camera, label) if abs(line[0]) < 2.5]
     assert len(host) == 2
 
-    def on(b, line) -> bool:  # within 0.3 m of the labelled lane at 10 and 20 m
-        return all(abs(b.lateral(x) - (line[0] + line[1] * x)) < 0.3 for x in (10.0, 20.0))
-
     without = _detect_with(camera, image, markers=False)
-    assert not any(on(b, line) for b in without for line in host)
+    assert not any(_on(b, line) for b in without for line in host)
     found = _detect_with(camera, image, markers=True)
     for line in host:
-        near = [b for b in found if on(b, line)]
+        near = [b for b in found if _on(b, line)]
         assert len(near) == 1
         assert 0.5 <= near[0].confidence < 0.75  # alone, below the threshold
+
+
+def _on(b, line) -> bool:
+    """Within 0.3 m of the labelled lane at 10 and 20 m."""
+    return all(abs(b.lateral(x) - (line[0] + line[1] * x)) < 0.3 for x in (10.0, 20.0))
+
+
+def test_a_fitted_row_of_markers_counts_the_road_it_marks(data_dir, monkeypatch):
+    """TuSimple clips/0313-2/520: the host-left line is a row of Botts' dots in groups about 7 m apart.
+
+    The ridge filter finds it, but its support is the dots alone (0.3 of its length), which left it
+    just below the threshold; the groups along it mark the road between them."""
+    camera, image, label = _tusimple_frame(data_dir, "520")
+    (host_left,) = [line for line in _label_lines(camera, label) if 0.0 < line[0] < 2.5]
+    (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    assert found.confidence >= 0.75 and found.strength < 0.5
+    monkeypatch.setattr(detect_classical, "markers_along", lambda *a, **k: None)
+    (alone,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    assert alone.confidence < 0.75 and alone.c == found.c  # the same line, less sure
+
+
+def test_markers_along_a_boundary_need_a_row_of_them():
+    """Dash ends are spots too, but 9 m apart; noise alone stands no row of spots."""
+    image = render(CAMERA, Road((Marking(0.5 * LANE, dashed=True), Marking(-0.5 * LANE)), noise=3.0))
+    detector = ClassicalDetector(CAMERA)
+    fits = detector.fit_supported(detector.candidates(image), np.random.default_rng(0))
+    assert detector._last_grey is not None
+    config = MarkerConfig()
+    response = spot_response(detector.grid, detector._last_grey, (0.0, 0.0, 0.0), config)
+    (dashed,) = [f for f in fits if abs(f.params[2] - 0.5 * LANE) < 0.2]
+    marked = markers_along(detector.grid, response, dashed, config)
+    assert marked is None or marked < 0.5 * dashed.covered_length()  # gaps of 9 m are not bridged
+    nowhere = replace(dashed, params=np.array([0.0, 0.0, 0.0]))  # the middle of the host lane
+    assert markers_along(detector.grid, response, nowhere, config) is None
 
 
 def _detect_with(camera, image, markers: bool):
