@@ -15,6 +15,7 @@ import numpy.typing as npt
 
 ENCODING = "delta-varint-e7"
 _SCALE = np.array([1e7, 1e7, 100.0])
+MAX_DELTA = 2**40  # quanta: 360 degrees are 3.6e9 of them; 2**40 times 2**23 values stays below 2**63
 
 
 class PolylineDecodeError(ValueError):
@@ -59,8 +60,9 @@ def decode_many(datas: list[str], max_vertices: int) -> list[npt.NDArray[np.floa
 
 
 def _bytes(data: str) -> bytes:
+    # Strict: padding only at the end (the lenient decoder skipped a '=' in the middle).
     try:
-        return base64.urlsafe_b64decode(data + "=" * (-len(data) % 4))
+        return base64.b64decode(data + "=" * (-len(data) % 4), altchars=b"-_", validate=True)
     except (binascii.Error, ValueError) as exc:
         raise PolylineDecodeError(f"not base64url ({exc})") from exc
 
@@ -75,9 +77,16 @@ def _zigzag_values(arr: npt.NDArray[np.uint8], ends: npt.NDArray[np.intp]) -> np
     lengths = ends - starts + 1
     if lengths.max() > 10:
         raise PolylineDecodeError("varint longer than 10 bytes")
+    # The tenth byte holds only bit 63; more would overflow 64 bits and wrap to a plausible value.
+    if (arr[ends[lengths == 10]] > 1).any():
+        raise PolylineDecodeError("varint overflows 64 bits")
     # Vectorised LEB128: each byte contributes its 7 low bits shifted by 7 x (its index in its varint).
     # The groups of one varint occupy disjoint bits, so a segmented sum is the same as an OR.
     shift = (np.arange(len(arr)) - np.repeat(starts, lengths)).astype(np.uint64) * np.uint64(7)
     values = np.add.reduceat((arr & 0x7F).astype(np.uint64) << shift, starts)
     signed: npt.NDArray[np.int64] = (values >> np.uint64(1)).view(np.int64) ^ -(values & np.uint64(1)).view(np.int64)
+    # No difference of valid coordinates comes near MAX_DELTA; below it, the running sums of even the
+    # largest body's deltas cannot wrap around int64 either, so a wrapped sum never passes the range check.
+    if (np.abs(signed) > MAX_DELTA).any():
+        raise PolylineDecodeError(f"a delta beyond {MAX_DELTA} quanta (no coordinate difference is that large)")
     return signed

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
+from anyio import to_thread
 from psycopg import AsyncConnection
 from pydantic import ValidationError
 
@@ -23,7 +24,7 @@ from cloud_api.errors import (
     Unauthenticated,
     UnsupportedMediaType,
 )
-from cloud_api.schemas.uploads import UploadIn
+from cloud_api.schemas.uploads import POLYLINE_FORMS, UploadIn, capped_upload_model
 from cloud_api.services.kml_upload import parse_kml
 from cloud_api.services.upload_rules import Limits, ObservationRow, check_upload
 
@@ -82,21 +83,47 @@ def decode_body(raw: bytes, content_encoding: str | None, max_decompressed: int)
     return out
 
 
-def parse_upload(body: bytes, kind: str) -> UploadIn:
-    """Structure and types (strict); errors keep pydantic's location of the offending item."""
+def parse_upload(body: bytes, kind: str, limits: Limits) -> UploadIn:
+    """Structure and types (strict), within the lane and vertex caps; errors keep pydantic's location
+    of the offending item."""
+    model = capped_upload_model(limits.max_lanes, limits.max_vertices)
     try:
-        if kind == "json":
-            return UploadIn.model_validate_json(body)
-        return UploadIn.model_validate(parse_kml(body), strict=False)
+        # The KML form, once read into the JSON form's structure, is held to the JSON form's strict
+        # rules by going through JSON (strict validation of Python objects would refuse every
+        # datetime given as text; lax validation took an epoch number for one).
+        return model.model_validate_json(body if kind == "json" else json.dumps(parse_kml(body)))
     except ValidationError as exc:
         errors = exc.errors(include_url=False, include_input=False)
         if kind == "json" and errors and errors[0]["type"] == "json_invalid":
             raise MalformedRequest(
                 "the body is not valid JSON", details=[{"loc": ["body"], "msg": errors[0]["msg"]}]
             ) from exc
-        details = [{"loc": ["body", *e["loc"]], "msg": e["msg"]} for e in errors[:20]]
+        # A polyline's form (plain or encoded) is a tag of the schema, not a field of the wire.
+        details = [
+            {"loc": ["body", *(p for p in e["loc"] if p not in POLYLINE_FORMS)], "msg": _message(e)}
+            for e in errors[:20]
+        ]
         first = details[0]
         raise InvalidInput(f"{'.'.join(map(str, first['loc']))}: {first['msg']}", details=details) from exc
+
+
+_CAPPED = {"lanes": "lanes", "coordinates": "vertices"}
+
+
+def _message(error: Any) -> str:
+    """pydantic's message, but a cap in the words of the limits (docs/limits.md)."""
+    if error["type"] == "too_long" and error["loc"] and error["loc"][-1] in _CAPPED:
+        ctx = error.get("ctx", {})
+        what = _CAPPED[error["loc"][-1]]
+        return f"{ctx.get('actual_length', 'too many')} {what} exceed the cap of {ctx.get('max_length')}"
+    return str(error["msg"])
+
+
+def _parse_and_check(
+    body: bytes, kind: str, token_vehicle: str, limits: Limits
+) -> tuple[UploadIn, list[ObservationRow]]:
+    upload = parse_upload(body, kind, limits)
+    return upload, check_upload(upload, token_vehicle=token_vehicle, limits=limits, now=datetime.now(UTC))
 
 
 def _rows_json(rows: list[ObservationRow]) -> str:
@@ -136,8 +163,9 @@ async def ingest(
     ``unverified_token``: the hash of a token known only by its hint (api/deps.py ``hinted_principal``);
     the upload is stored only if that token is still ``token_vehicle``'s and not revoked.
     """
-    upload = parse_upload(body, kind)
-    rows = check_upload(upload, token_vehicle=token_vehicle, limits=limits, now=datetime.now(UTC))
+    # Parsing and checking are CPU work of up to a second for a body at its caps: off the event loop,
+    # so that one large upload does not hold up every other request.
+    upload, rows = await to_thread.run_sync(_parse_and_check, body, kind, token_vehicle, limits)
     sha = hashlib.sha256(kind.encode() + b"\0" + body).digest()
     params = {
         "upload_id": uuid.uuid4(),

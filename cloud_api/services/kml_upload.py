@@ -23,6 +23,10 @@ _INT_LANE_FIELDS = {"time_stamp", "lane_id", "lane_count", "osm_lane_count"}
 _FLOAT_LANE_FIELDS = {"confidence", "left_confidence", "right_confidence"}
 _STR_LANE_FIELDS = {"road_id", "left_type", "right_type"}
 _POLYLINES = {"left_boundary", "right_boundary", "trajectory"}
+# Numbers as XML text: ASCII digits only.  Python's int() and float() also take "1_0", other scripts'
+# digits ("١") and "nan", which the JSON form refuses.
+_INT = re.compile(r"[+-]?[0-9]{1,19}", re.ASCII)
+_FLOAT = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]{1,3})?", re.ASCII)
 
 
 def _local(tag: str) -> tuple[str, str]:
@@ -118,17 +122,20 @@ def _lane(folder: Element, loc: list[str | int]) -> dict[str, Any]:
 def _convert(key: str, text: str, loc: list[str | int]) -> Any:
     if key == "lane_count" and text == "":
         return None
-    try:
-        if key in _INT_LANE_FIELDS:
-            return int(text)
-        if key in _FLOAT_LANE_FIELDS:
-            value = float(text)
-            if not math.isfinite(value):
-                raise ValueError("not finite")
-            return value
-    except ValueError as exc:
-        raise InvalidInput(f"{key} is not a valid number", details=[{"loc": loc, "msg": f"{text!r}: {exc}"}]) from exc
+    if key in _INT_LANE_FIELDS:
+        if not _INT.fullmatch(text):
+            raise _not_a_number(key, text, loc, "an integer in ASCII digits")
+        return int(text)
+    if key in _FLOAT_LANE_FIELDS:
+        if not _FLOAT.fullmatch(text):
+            raise _not_a_number(key, text, loc, "a decimal number in ASCII digits")
+        return float(text)
     return text
+
+
+def _not_a_number(key: str, text: str, loc: list[str | int], expected: str) -> InvalidInput:
+    msg = f"{text[:40]!r}: expected {expected}"  # the value cut short: it may be megabytes
+    return InvalidInput(f"{key} is not a valid number", details=[{"loc": loc, "msg": msg}])
 
 
 def _coordinates(text: str, loc: list[str | int]) -> list[tuple[float, float, float]]:
@@ -139,13 +146,10 @@ def _coordinates(text: str, loc: list[str | int]) -> list[tuple[float, float, fl
             raise InvalidInput(
                 "a KML coordinate is lon,lat[,alt]", details=[{"loc": [*loc, k], "msg": repr(token[:40])}]
             )
-        try:
-            values = [float(p) for p in parts]
-        except ValueError as exc:
-            raise InvalidInput(
-                "a coordinate is not a number", details=[{"loc": [*loc, k], "msg": repr(token[:40])}]
-            ) from exc
-        if not all(math.isfinite(v) for v in values):
+        if not all(_FLOAT.fullmatch(p) for p in parts):
+            raise InvalidInput("a coordinate is not a number", details=[{"loc": [*loc, k], "msg": repr(token[:40])}])
+        values = [float(p) for p in parts]
+        if not all(math.isfinite(v) for v in values):  # 1e999
             raise InvalidInput("coordinates must be finite", details=[{"loc": [*loc, k], "msg": repr(token[:40])}])
         out.append((values[0], values[1], values[2] if len(values) == 3 else 0.0))
     return out

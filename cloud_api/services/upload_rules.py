@@ -15,6 +15,7 @@ import numpy.typing as npt
 
 from cloud_api.errors import Forbidden, InvalidInput
 from cloud_api.geometry.polyline_codec import PolylineDecodeError, decode, decode_many
+from cloud_api.geometry.webmercator import MAX_LAT
 from cloud_api.schemas.uploads import EncodedPolyline, LaneBoundaryIn, Polyline, UploadIn
 
 EARLIEST = datetime(2000, 1, 1, tzinfo=UTC)
@@ -51,7 +52,9 @@ class ObservationRow:
 
 
 def _fail(loc: list[str | int], msg: str) -> InvalidInput:
-    return InvalidInput(f"{'.'.join(str(p) for p in loc)}: {msg}", details=[{"loc": loc, "msg": msg}])
+    """The error of one rule, located in the body as the schema's errors are (``body.lanes.0...``)."""
+    where = ["body", *loc]
+    return InvalidInput(f"{'.'.join(str(p) for p in where)}: {msg}", details=[{"loc": where, "msg": msg}])
 
 
 def check_upload(upload: UploadIn, *, token_vehicle: str, limits: Limits, now: datetime) -> list[ObservationRow]:
@@ -59,7 +62,7 @@ def check_upload(upload: UploadIn, *, token_vehicle: str, limits: Limits, now: d
     if upload.vehicle_id != token_vehicle:
         raise Forbidden(
             f"this token belongs to vehicle {token_vehicle!r}, not {upload.vehicle_id!r}",
-            details=[{"loc": ["vehicle_id"], "msg": "a vehicle may upload only as itself"}],
+            details=[{"loc": ["body", "vehicle_id"], "msg": "a vehicle may upload only as itself"}],
         )
     latest = now + timedelta(seconds=limits.max_clock_skew_s)
     for name in ("started_at", "ended_at"):
@@ -136,7 +139,7 @@ def _vertices_ok(coords: list[npt.NDArray[np.float64]]) -> bool:
     lon, lat, alt = np.concatenate([c.T for c in coords], axis=1)
     if not (np.isfinite(lon).all() and np.isfinite(lat).all() and np.isfinite(alt).all()):
         return False
-    if lon.min() < -180.0 or lon.max() > 180.0 or lat.min() < -90.0 or lat.max() > 90.0:
+    if lon.min() < -180.0 or lon.max() > 180.0 or lat.min() < -MAX_LAT or lat.max() > MAX_LAT:
         return False
     if alt.min() < ALT_RANGE_M[0] or alt.max() > ALT_RANGE_M[1]:
         return False
@@ -223,7 +226,8 @@ def _check_vertices(coords: npt.NDArray[np.float64], loc: list[str | int]) -> No
     hi = coords.max(axis=0)
     limits = (
         (-180.0, 180.0, "longitude out of range [-180, 180]"),
-        (-90.0, 90.0, "latitude out of range [-90, 90]"),
+        # Beyond the Web Mercator tiles' edge a line would be fused but in no tile a vehicle pulls.
+        (-MAX_LAT, MAX_LAT, f"latitude out of range [-{MAX_LAT:.4f}, {MAX_LAT:.4f}] (the map tiles end there)"),
         (*ALT_RANGE_M, f"altitude out of range {list(ALT_RANGE_M)} m"),
     )
     for axis, (low, high, msg) in enumerate(limits):

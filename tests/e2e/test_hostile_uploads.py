@@ -9,6 +9,7 @@ from __future__ import annotations
 import base64
 import gzip
 import json
+import re
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -101,6 +102,17 @@ def kml_variant(old: str, new: str) -> Callable[[], Req]:
     return build
 
 
+def kml_started_at(value: str) -> Callable[[], Req]:
+    """The KML form with ``started_at`` replaced (its value is today's, so not known in advance)."""
+
+    def build() -> Req:
+        text = to_kml(base()).decode()
+        text = re.sub(r'(<Data name="started_at"><value>)[^<]*', lambda m: m.group(1) + value, text, count=1)
+        return Req(text.encode(), KML_CT)
+
+    return build
+
+
 def gzip_bomb() -> Req:
     return Req(gzip.compress(b"0" * 200_000_000, compresslevel=9), JSON_CT, {"Content-Encoding": "gzip"})
 
@@ -114,6 +126,13 @@ def million_vertices_encoded() -> Req:
     data = base64.urlsafe_b64encode(b"\x02\x02\x00" * 1_000_000).decode()
     body = variant(base(), ["lanes", 0, "left_boundary"], {"encoding": "delta-varint-e7", "data": data})
     return Req(gzip.compress(dumps(body)), JSON_CT, {"Content-Encoding": "gzip"})
+
+
+def empty_lanes_gzip() -> Req:
+    """A few KB on the wire: refused by the lane cap before any lane is looked at (it once took a minute
+    and gigabytes to list every empty lane's missing fields)."""
+    body = dumps(variant(base(), ["lanes"], [{}] * 300_000))
+    return Req(gzip.compress(body), JSON_CT, {"Content-Encoding": "gzip"})
 
 
 def with_token(token: str | None) -> Callable[[], Req]:
@@ -163,6 +182,26 @@ CASES: list[Case] = [
         {422},
         "lane_id",
     ),
+    # Numbers as the JSON form writes them: Python's int() and float() also took these.
+    Case(
+        "kml lane id with an underscore",
+        kml_variant('<Data name="lane_id"><value>1', '<Data name="lane_id"><value>1_0'),
+        {422},
+        "lane_id",
+    ),
+    Case(
+        "kml lane id in arabic-indic digits",
+        kml_variant('<Data name="lane_id"><value>1', '<Data name="lane_id"><value>\u0661'),
+        {422},
+        "lane_id",
+    ),
+    Case(
+        "kml coordinate with an underscore",
+        kml_variant("<coordinates>", "<coordinates>1_1.5,40.2,0 "),
+        {422},
+        "number",
+    ),
+    Case("kml started_at as an epoch number", kml_started_at("1734567890"), {422}, "started_at"),
     Case("kml utf-16", lambda: Req(to_kml(base()).decode().encode("utf-16"), KML_CT), {400, 422}, "xml"),
     # --- compression
     Case("gzip bomb", gzip_bomb, {413}, "inflate"),
@@ -186,6 +225,7 @@ CASES: list[Case] = [
     ),
     Case("million vertices gzipped", million_vertices_gzip, {413}, "inflate"),
     Case("million vertices encoded", million_vertices_encoded, {422}, "cap"),
+    Case("300 000 empty lanes", empty_lanes_gzip, {422}, "300000 lanes exceed the cap of 64"),
     # --- size and media type
     Case("oversized body", lambda: Req(b" " * 3_000_000 + dumps(base())), {413}, "cap"),
     Case(
@@ -268,6 +308,7 @@ CASES: list[Case] = [
     Case("road id too long", j(["lanes", 0, "road_id"], "r" * 201), {422}, "road_id"),
     Case("naive datetime", j(["started_at"], "2026-12-14T10:00:00"), {422}, "started_at"),
     Case("datetime garbage", j(["ended_at"], "yesterday"), {422}, "ended_at"),
+    Case("datetime as a unix time in text", j(["started_at"], "1734567890"), {422}, "started_at"),
     # --- rules on values
     Case(
         "longitude out of range",
@@ -280,6 +321,12 @@ CASES: list[Case] = [
         j(["lanes", 1, "right_boundary", "coordinates", 0, 1], -95.0),
         {422},
         "latitude",
+    ),
+    Case(  # a valid latitude, but beyond the Web Mercator tiles: fused, it would be in no tile
+        "latitude beyond the tiles",
+        j(["lanes", 0, "left_boundary", "coordinates", 0, 1], 89.99),
+        {422},
+        "tiles end there",
     ),
     Case("altitude absurd", j(["lanes", 0, "left_boundary", "coordinates", 1, 2], 1e6), {422}, "altitude"),
     Case(

@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from cloud_api.errors import InvalidInput
 from cloud_api.geometry.polyline_codec import PolylineDecodeError, decode, decode_many
+from cloud_api.geometry.webmercator import MAX_LAT
 from cloud_api.schemas.uploads import UploadIn
 from cloud_api.services import upload_rules
 from cloud_api.services.upload_rules import MAX_SEGMENT_DEG, Limits, _check_vertices, _vertices_ok, check_upload
@@ -59,6 +60,11 @@ def test_decode_many_refuses_what_decode_refuses():
         "truncated varint": b64(raw + b"\x80"),
         "not a whole number": b64(raw + b"\x01"),
         "longer than 10 bytes": b64(b"\xff" * 11 + b"\x01" + b"\x00\x00"),
+        # 3 x 2^64 + z in ten bytes wrapped to z: a vertex far out of range decoded as a plausible one.
+        "overflows 64 bits": b64(b"\x80" * 9 + b"\x06" + b"\x00\x00"),
+        # Deltas of 2^62 sum to a multiple of 2^64 after four vertices: back to where they started.
+        "delta beyond": b64(b"\x80" * 8 + b"\x80\x01" + b"\x00\x00"),
+        "Discontinuous padding": good[:4] + "=" + good[4:],
         "exceed the cap": encode(_line(np.random.default_rng(2), 12)),
     }
     for message, data in bad.items():
@@ -100,7 +106,7 @@ def test_one_pass_check_agrees_with_each_polyline_check(specs, seed):
             # The whole polyline moved just past one end of the range: no jump rule can catch it instead.
             axis, (low, high) = {
                 "lon": (0, (-180.0, 180.0)),
-                "lat": (1, (-90.0, 90.0)),
+                "lat": (1, (-MAX_LAT, MAX_LAT)),
                 "alt": (2, (-1000.0, 10_000.0)),
             }[brk]
             if at % 2:
