@@ -95,6 +95,7 @@ class Observation(Base):
     n_vertices: Mapped[int] = mapped_column(Integer)
     geom: Mapped[Any] = mapped_column(LINESTRING_Z)
     fused_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    rejected_reason: Mapped[str | None] = mapped_column(Text)  # why fusion rejected it (NULL: used)
     __table_args__ = (
         CheckConstraint("kind IN ('left', 'right', 'trajectory')", name="kind_known"),
         CheckConstraint("(kind = 'trajectory') = (position IS NULL)", name="position_for_boundaries"),

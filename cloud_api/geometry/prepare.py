@@ -20,6 +20,7 @@ from cloud_api.geometry.types import FloatArray, FusionSettings, Observation
 
 _GROUP_STRIDE_M = 1e7  # keeps the stations of consecutive observations apart in one concatenated array
 _DUP_BAND_M = 0.5  # repeats' mean offsets differ by less (a shorter repeat covers a part of the longer)
+DUPLICATE = "duplicate of obs"  # the reason's start: its data is in its twin (e.g. two lanes' shared boundary)
 
 
 @dataclass
@@ -95,7 +96,7 @@ def _screen(observations: Sequence[Observation], rejected: dict[int, str]) -> _B
         key = (len(xyz), float(xyz[0, 0]), float(xyz[-1, 1]), float(xyz[len(xyz) // 2, 0]))
         twin = next((i for i, other in seen.get(key, []) if np.array_equal(other, xyz)), None)
         if twin is not None:
-            rejected[obs.obs_id] = f"duplicate of obs {twin} (identical geometry)"
+            rejected[obs.obs_id] = f"{DUPLICATE} {twin} (identical geometry)"
             continue
         seen.setdefault(key, []).append((obs.obs_id, xyz))
         obs_ok.append(obs)
@@ -149,6 +150,33 @@ def _check_shapes(batch: _Batch, settings: FusionSettings, rejected: dict[int, s
             continue
         keep[g] = False
     return batch.take(keep)
+
+
+def _on_the_road(
+    batch: _Batch, axis_state: dict[str, Any] | None, settings: FusionSettings, rejected: dict[int, str]
+) -> _Batch:
+    """The lines near enough to the region's road to be on it; the others are rejected.
+
+    Only lines on the road may shape its axis: a line under the same road id but thousands of km away
+    once grew a region's axis across the globe (its state from 336 KB to 18 MB, each fusion from 60 ms
+    to 10 s) before the off-road check rejected the line itself.  The road is the stored axis; in a new
+    region, the lines within reach of the line with the most line length within its reach (so that a
+    lone far line cannot seed it).
+    """
+    lines = shapely.linestrings(batch.xyz[:, :2], indices=batch.group())
+    gap = settings.max_road_gap_m
+    if axis_state:
+        distance = shapely.distance(lines, shapely.linestrings(np.asarray(axis_state["knots"], dtype=np.float64)))
+    else:
+        pairs = shapely.STRtree(lines).query(lines, predicate="dwithin", distance=gap)
+        reach = np.bincount(pairs[0], shapely.length(lines)[pairs[1]], len(lines))
+        distance = shapely.distance(lines, lines[int(np.argmax(reach))])
+    far = distance > gap
+    for g in np.flatnonzero(far).tolist():
+        rejected[batch.obs[g].obs_id] = (
+            f"not on this road: {distance[g] / 1000:.0f} km from its other lines (> {gap / 1000:.0f} km)"
+        )
+    return batch.take(~far) if far.any() else batch
 
 
 def _new_axis(batch: _Batch, groups: list[FloatArray], step: float) -> RoadAxis:
@@ -269,7 +297,7 @@ def _near_duplicates(lines: list[Line], tol: float) -> dict[int, str]:
         d_gap = np.abs(short.d - np.interp(short.s, long_.s, long_.d))
         dz = np.abs(short.z - np.interp(short.s, long_.s, long_.z))
         if d_gap.max() < tol and dz.max() < tol:
-            out[short.obs.obs_id] = f"duplicate of obs {long_.obs.obs_id} (within {d_gap.max() * 100:.1f} cm)"
+            out[short.obs.obs_id] = f"{DUPLICATE} {long_.obs.obs_id} (within {d_gap.max() * 100:.1f} cm)"
     return out
 
 
@@ -279,6 +307,8 @@ def prepare(
     """Check, orient and de-duplicate; build (or grow) the axis. ``observations`` sorted by obs_id."""
     rejected: dict[int, str] = {}
     batch = _check_shapes(_screen(observations, rejected), settings, rejected)
+    if batch.obs:
+        batch = _on_the_road(batch, axis_state, settings, rejected)
     step = settings.resample_step_m
     if not batch.obs:
         axis = (

@@ -102,6 +102,7 @@ class FusionSettings:
     max_turn_deg: float = 120.0  # a sharper turn between consecutive segments is a reversal inside the line
     reversed_lines: Literal["flip", "reject"] = "flip"
     max_lateral_m: float = 40.0  # farther from the region's axis is not this road
+    max_road_gap_m: float = 20_000.0  # a line farther from the region's other lines is not on its road at all
     # clustering
     proximity_gate_m: float = 1.75  # half a lane width
     cluster_bin_m: float = 50.0

@@ -18,6 +18,7 @@ from typing import Any
 import psycopg
 from psycopg.types.json import Jsonb
 
+from cloud_api.geometry.prepare import DUPLICATE
 from cloud_api.geometry.types import FusionResult, FusionSettings, Observation
 from cloud_api.worker import queue
 from cloud_api.worker.loader import load_region
@@ -35,16 +36,39 @@ UPDATE observations SET fused_at = %s
 WHERE road_id = %s AND fused_at IS NULL AND obs_id <= %s AND upload_id = ANY(%s::uuid[])
 RETURNING upload_id
 """
-RECONCILE_UPLOADS = """
-UPDATE uploads u SET status = 'fused', status_reason = NULL
-WHERE u.status = 'accepted' AND u.received_at < now() - interval '10 seconds'
-  AND NOT EXISTS (SELECT 1 FROM observations o WHERE o.upload_id = u.upload_id AND o.fused_at IS NULL)
+# Before MARK_FUSED, on the same rows: why fusion rejected some of them (duplicates aside).
+MARK_REJECTED = """
+UPDATE observations o SET rejected_reason = r.reason
+FROM unnest(%s::bigint[], %s::text[]) AS r(obs_id, reason)
+WHERE o.obs_id = r.obs_id AND o.road_id = %s AND o.fused_at IS NULL AND o.obs_id <= %s
 """
-MARK_UPLOADS = """
-UPDATE uploads u SET status = 'fused', status_reason = NULL
-WHERE u.upload_id = ANY(%s) AND u.status = 'accepted'
-  AND NOT EXISTS (SELECT 1 FROM observations o WHERE o.upload_id = u.upload_id AND o.fused_at IS NULL)
+# An upload is finished once every observation of it has been through a fusion (they may lie in
+# several regions): failed if fusion rejected all of them, else fused; either way with the first
+# rejection's reason when there was one, so the vehicle hears that data of it was discarded.
+_FINISH_UPLOADS = """
+UPDATE uploads u SET
+    status = CASE WHEN s.used = 0 THEN 'failed' ELSE 'fused' END,
+    status_reason = CASE
+        WHEN s.used = s.total THEN NULL
+        WHEN s.used = 0 THEN 'fusion rejected all ' || s.total || ' boundaries, the first as ' || s.reason
+        ELSE 'fusion rejected ' || (s.total - s.used) || ' of ' || s.total || ' boundaries, the first as ' || s.reason
+    END
+FROM (
+    SELECT o.upload_id, count(*) FILTER (WHERE o.kind <> 'trajectory') AS total,  -- trajectories are not fused
+           count(*) FILTER (WHERE o.kind <> 'trajectory') - count(o.rejected_reason) AS used,
+           (array_agg(o.rejected_reason ORDER BY o.obs_id) FILTER (WHERE o.rejected_reason IS NOT NULL))[1] AS reason
+    FROM observations o
+    WHERE {uploads}
+    GROUP BY o.upload_id
+    HAVING bool_and(o.fused_at IS NOT NULL)
+) s
+WHERE u.upload_id = s.upload_id AND u.status = 'accepted'
 """
+RECONCILE_UPLOADS = _FINISH_UPLOADS.format(
+    uploads="o.upload_id IN (SELECT upload_id FROM uploads WHERE status = 'accepted' "
+    "AND received_at < now() - interval '10 seconds')"
+)
+MARK_UPLOADS = _FINISH_UPLOADS.format(uploads="o.upload_id = ANY(%s)")
 SAVE_STATE = """
 INSERT INTO region_state (region, state, fusion_count, last_obs_id, updated_at) VALUES (%s, %s, 1, %s, now())
 ON CONFLICT (region) DO UPDATE SET state = EXCLUDED.state, fusion_count = region_state.fusion_count + 1,
@@ -103,6 +127,11 @@ def run_job(
             now=started,
         )
         seen = sorted({o.upload_id for o in observations})
+        # A duplicate is not discarded data (its twin carries it; every lane's shared boundary comes twice).
+        lost = sorted((k, v) for k, v in result.rejected_obs.items() if not v.startswith(DUPLICATE))
+        if lost:
+            ids, reasons = zip(*lost, strict=True)
+            conn.execute(MARK_REJECTED, (list(ids), list(reasons), job.region, max_obs))
         uploads = {r[0] for r in conn.execute(MARK_FUSED, (started, job.region, max_obs, seen)).fetchall()}
         if uploads:
             conn.execute(MARK_UPLOADS, (list(uploads),))
@@ -132,7 +161,7 @@ def run_job(
 
 
 def reconcile_uploads(conn: psycopg.Connection) -> int:
-    """Mark fused the uploads whose last fusion ended between commit and the post-commit step (a crash)."""
+    """Finish the uploads whose last fusion ended between commit and the post-commit step (a crash)."""
     with conn.transaction():
         return conn.execute(RECONCILE_UPLOADS).rowcount
 

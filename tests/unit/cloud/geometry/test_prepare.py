@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -90,3 +92,33 @@ def test_nothing_usable_still_returns_an_axis() -> None:
     out = prepare([obs(1, np.zeros((3, 3)), "a")], None, SETTINGS)
     assert out.lines == [] and "zero length" in out.rejected[1]
     assert prepare([], None, SETTINGS).lines == []
+
+
+def _far(obs_id: int, east_m: float) -> Observation:
+    """A plausible line under the region's road id, ``east_m`` away along the x axis."""
+    line = straight(1.75, 0, 300)
+    line[:, 0] += east_m
+    return obs(obs_id, line, f"far{obs_id}", position=1)
+
+
+def test_a_line_far_from_the_road_does_not_grow_its_axis() -> None:
+    """Once, a line 15 000 km away under the same road id grew the axis across the globe (its state
+    from 336 KB to 18 MB) before the line itself was rejected as off the road."""
+    first = prepare(_good(), None, SETTINGS)
+    state = first.axis.to_state()
+    out = prepare([*_good(), _far(99, 1.5e7)], state, SETTINGS)
+    assert out.rejected[99] == "not on this road: 15000 km from its other lines (> 20 km)"
+    assert out.axis.to_state() == state and {line.obs.obs_id for line in out.lines} == {0, 1, 2}
+    near = prepare([*_good(), _far(99, 2_000.0)], state, SETTINGS)  # 2 km on: the road goes on
+    assert 99 not in near.rejected and near.axis.s_range[1] > first.axis.s_range[1] + 1_500.0
+
+
+def test_in_a_new_region_lone_far_lines_cannot_seed_the_axis() -> None:
+    """Far lines longer than the road's own are still rejected: the seed is the line with the most
+    line length within reach, not the longest."""
+    far = [_far(90 + k, 1e6 * (k + 1)) for k in range(3)]
+    far = [replace(f, xyz=np.vstack([f.xyz, f.xyz[-1] + [600.0, 0.0, 0.0]])) for f in far]  # longer than the road's
+    out = prepare([*_good(), *far], None, SETTINGS)
+    assert {line.obs.obs_id for line in out.lines} == {0, 1, 2}
+    assert all(out.rejected[90 + k].startswith("not on this road") for k in range(3))
+    assert out.axis.s_range[1] - out.axis.s_range[0] < 1_000.0
