@@ -29,6 +29,7 @@ from cloud_api.services.kml_upload import parse_kml
 from cloud_api.services.upload_rules import Limits, ObservationRow, check_upload
 
 JSON_TYPES = {"application/json"}
+INLINE_PARSE_BYTES = 64 * 1024  # bodies up to this are parsed on the event loop (a few ms at most)
 KML_TYPES = {"application/vnd.google-earth.kml+xml"}
 
 
@@ -163,9 +164,14 @@ async def ingest(
     ``unverified_token``: the hash of a token known only by its hint (api/deps.py ``hinted_principal``);
     the upload is stored only if that token is still ``token_vehicle``'s and not revoked.
     """
-    # Parsing and checking are CPU work of up to a second for a body at its caps: off the event loop,
-    # so that one large upload does not hold up every other request.
-    upload, rows = await to_thread.run_sync(_parse_and_check, body, kind, token_vehicle, limits)
+    # Parsing and checking a body at its caps is up to a second of CPU: off the event loop, so that one
+    # large upload does not hold up every other request.  Not the usual few KB, a fraction of a
+    # millisecond: the hop to a thread costs more than that (bench_ingest: 0.4-0.6 ms of API CPU
+    # per upload, a quarter of it).
+    if len(body) > INLINE_PARSE_BYTES:
+        upload, rows = await to_thread.run_sync(_parse_and_check, body, kind, token_vehicle, limits)
+    else:
+        upload, rows = _parse_and_check(body, kind, token_vehicle, limits)
     sha = hashlib.sha256(kind.encode() + b"\0" + body).digest()
     params = {
         "upload_id": uuid.uuid4(),

@@ -120,3 +120,25 @@ def test_operations_endpoints(live_api):
         metrics = c.get("/metrics").text
     assert "hdmap_uploads_accepted_total 1.0" in metrics
     assert "hdmap_http_request_duration_seconds_bucket" in metrics
+
+
+def test_a_large_upload_is_parsed_off_the_event_loop_and_stored(live_api):
+    """Bodies over INLINE_PARSE_BYTES are parsed in a worker thread: the same answer, the same rows."""
+    from cloud_api.services.ingest import INLINE_PARSE_BYTES
+    from tests.uploads import line
+
+    token = live_api.new_vehicle("veh-big")
+    body = upload("veh-big", lanes=3)
+    for k, lane in enumerate(body["lanes"]):
+        for name, offset in (("left_boundary", 1.8), ("right_boundary", -1.8), ("trajectory", 0.0)):
+            lane[name] = {"coordinates": line(offset - 3.65 * k, n=1500, length_m=3000.0)}
+    raw = dumps(body)
+    assert len(raw) > INLINE_PARSE_BYTES
+    with live_api.client(token) as c:
+        r = c.post("/v1/uploads", content=raw, headers={**JSON, "Idempotency-Key": str(uuid.uuid4())})
+        assert r.status_code == 201, r.text
+        bad = dict(body, drive_id="../x")  # and a refusal from the thread is the same clean 422
+        refused = c.post("/v1/uploads", content=dumps(bad), headers={**JSON, "Idempotency-Key": str(uuid.uuid4())})
+        assert refused.status_code == 422 and "drive_id" in refused.json()["message"]
+    (count,) = _rows(live_api.db_url, "SELECT sum(ST_NPoints(geom)) FROM observations")[0]
+    assert count == 9 * 1500
