@@ -15,6 +15,10 @@ class ConfigError(EdgeError):
     """A configuration or scenario file with a missing, unknown or impossible value."""
 
 
+class OutputError(EdgeError):
+    """An output folder or file (``--out``) that cannot be created or written."""
+
+
 class ModelError(EdgeError):
     """An ONNX model whose card or outputs do not match."""
 

@@ -10,7 +10,6 @@ small JSON-serialisable :class:`Checkpoint` from which a later call continues.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -38,6 +37,7 @@ from edge_agent.pipeline.osm_match import RoadWay, match_trajectory
 from edge_agent.pipeline.privacy import TrimPlan, new_drive_id, plan_trims
 from edge_agent.pipeline.sync import Poses, fill_altitude, frame_times, poses_at, smooth_track
 from edge_agent.pipeline.types import FramePerception
+from edge_agent.sources.camera_file import read_camera
 from edge_agent.sources.gnss import read_gnss
 from edge_agent.sources.perceived_video import file_fingerprint
 from edge_agent.uplink.build import BuildParams, BuildStats, lane_boundary, uploads
@@ -69,6 +69,8 @@ class ProcessingConfig:
         lo, hi = self.trim_range_m
         if not (200.0 <= lo <= hi):
             raise ConfigError(f"trim_range_m must satisfy 200 <= low <= high, got {self.trim_range_m}")
+        if not np.isfinite(self.clock_offset_s):
+            raise ConfigError(f"clock_offset_s must be a finite number of seconds, got {self.clock_offset_s}")
         if self.chunk_frames < 2:
             raise ConfigError(f"chunk_frames must be at least 2, got {self.chunk_frames}")
         if self.smoothing_window < 5:
@@ -168,21 +170,6 @@ class PerceptionSource(Protocol):
     def frames(self, start: int, stop: int) -> Iterator[FramePerception]:
         """Perception of frames ``start..stop-1``, in order (a frame may be missing)."""
         ...
-
-
-def read_camera(path: Path) -> CameraModel:
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise SourceError(f"{path}: line {exc.lineno}, column {exc.colno}: not JSON: {exc.msg}") from None
-    if not isinstance(data, dict):
-        raise SourceError(f"{path}: a camera file is a JSON object")
-    try:
-        return CameraModel.from_dict(data)
-    except ConfigError as exc:
-        raise SourceError(f"{path}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -340,7 +327,7 @@ def process_recording(
 ) -> Generator[ChunkResult, None, None]:
     """Process one recording chunk by chunk (docs/edge-processing.md)."""
     cam = read_camera(Path(camera))
-    source = video if not isinstance(video, (str, Path)) else video_perception(Path(video), cam)
+    source = video if not isinstance(video, (str, Path)) else video_perception(Path(video), cam, Path(camera))
     n_frames = source.n_frames
     gnss_path = Path(gnss)
     recording = file_fingerprint(gnss_path, Path(camera)) + ":" + source.fingerprint
@@ -374,8 +361,8 @@ def process_recording(
         start, index = stop, index + 1
 
 
-def video_perception(video: Path, camera: CameraModel) -> PerceptionSource:
+def video_perception(video: Path, camera: CameraModel, camera_file: Path | None = None) -> PerceptionSource:
     """The perception pipeline over a video file (edge_agent.pipeline.perception)."""
     from edge_agent.sources.perceived_video import VideoPerception
 
-    return VideoPerception(video, camera)
+    return VideoPerception(video, camera, "the camera" if camera_file is None else f"camera file {camera_file}")

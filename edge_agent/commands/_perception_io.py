@@ -1,4 +1,7 @@
-"""I/O helpers of the perception commands (detect, calibrate, doctor): images, camera files, JSON out."""
+"""I/O helpers of the perception commands (detect, calibrate, doctor): images and JSON out.
+
+Camera files are read by :mod:`edge_agent.sources.camera_file`, shared with ``process``.
+"""
 
 from __future__ import annotations
 
@@ -24,27 +27,21 @@ def read_image(path: str | Path) -> npt.NDArray[np.uint8]:
     return np.asarray(image, dtype=np.uint8)
 
 
-def read_camera_file(path: str | Path) -> Any:
-    """A camera.json as a CameraModel; SourceError for unreadable files, ConfigError for impossible values."""
-    from edge_agent.geo.camera import CameraModel
-
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SourceError(f"camera file {p}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise SourceError(f"camera file {p}: line {exc.lineno}, column {exc.colno}: not JSON: {exc.msg}") from None
-    try:
-        return CameraModel.from_dict(data)
-    except ConfigError as exc:
-        raise ConfigError(f"camera file {p}: {exc}") from None
+def check_range(value: float, option: str, bounds: tuple[float, float], unit: str) -> float:
+    """``value`` of a command-line option, or ConfigError saying the range (NaN is outside every range)."""
+    lo, hi = bounds
+    if not lo <= value <= hi:
+        raise ConfigError(f"{option} {value:g} is outside {lo:g}..{hi:g} {unit}")
+    return value
 
 
 def write_json(path: str | Path, data: Any) -> None:
+    from edge_agent.errors import OutputError
+    from edge_agent.output import reason, write_atomic
+
     p = Path(path)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     except OSError as exc:
-        raise SourceError(f"cannot write {p}: {exc.strerror or exc}") from None
+        raise OutputError(f"cannot write {p}: {reason(exc)}") from None
+    write_atomic(p, (json.dumps(data, indent=2) + "\n").encode("utf-8"))

@@ -61,9 +61,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     van.add_argument("frames", nargs="+", metavar="IMAGE", help="frames of one camera on a straight, marked road")
     van.add_argument("--camera", metavar="C.json", help="known intrinsics (and height); else --hfov and --height-m")
-    van.add_argument("--hfov", type=float, default=60.0, help="assumed horizontal field of view, degrees")
+    van.add_argument(
+        "--hfov", type=float, default=60.0, help="assumed horizontal field of view, 10..170 degrees (default 60)"
+    )
     van.add_argument("--height-m", type=float, default=1.5, help="assumed mounting height, m")
-    van.add_argument("--lane-width", type=float, help="real lane width, m: also estimate the height from it")
+    van.add_argument("--lane-width", type=float, help="real lane width, 2..6 m: also estimate the height from it")
     van.add_argument("--out", required=True, metavar="camera.json", help="where to write the camera file")
 
 
@@ -79,28 +81,31 @@ def _parse_corners(text: str) -> list[list[float]]:
     return pts
 
 
-def _parse_size(text: str) -> tuple[int, int]:
+def _parse_size(text: str, option: str, example: str) -> tuple[int, int]:
     from edge_agent.errors import ConfigError
 
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise ConfigError(f"--size must look like 1920x1440, got {text!r}") from None
+        raise ConfigError(f"{option} must look like {example}, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise ConfigError(f"{option} needs a positive width and height, got {text!r}")
     return w, h
 
 
 def _scene(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import read_camera_file, read_image, write_json
+    from edge_agent.commands._perception_io import read_image, write_json
     from edge_agent.errors import ConfigError
     from edge_agent.geo.camera import CameraModel
     from edge_agent.pipeline.scene_calibration import estimate_camera_from_scene
+    from edge_agent.sources.camera_file import read_camera
 
     if args.image:
         image = read_image(args.image)
         size = (image.shape[1], image.shape[0])
     else:
-        size = _parse_size(args.size)
-    intrinsics = read_camera_file(args.camera) if args.camera else None
+        size = _parse_size(args.size, "--size", "1920x1440")
+    intrinsics = read_camera(args.camera) if args.camera else None
     if args.fx is not None:
         if intrinsics is not None:
             raise ConfigError("give either --camera or --fx, not both")
@@ -119,14 +124,15 @@ def _scene(args: argparse.Namespace) -> int:
 
 
 def _chessboard(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import read_camera_file, read_image, write_json
+    from edge_agent.commands._perception_io import read_image, write_json
     from edge_agent.geo.camera import CameraModel
     from edge_agent.pipeline.chessboard import calibrate_chessboard
+    from edge_agent.sources.camera_file import read_camera
 
-    pattern = _parse_size(args.pattern)
+    pattern = _parse_size(args.pattern, "--pattern", "9x6")
     photos = [read_image(p) for p in args.photos]
     result = calibrate_chessboard(photos, pattern)
-    base: Any = read_camera_file(args.base) if args.base else None
+    base: Any = read_camera(args.base) if args.base else None
     mount = (
         {"height_m": base.height_m, "pitch_deg": base.pitch_deg, "yaw_deg": base.yaw_deg,
          "roll_deg": base.roll_deg, "fps": base.fps}
@@ -155,16 +161,26 @@ def _chessboard(args: argparse.Namespace) -> int:
 
 
 def _vanishing(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import read_camera_file, read_image, write_json
+    from edge_agent.commands._perception_io import check_range, read_image, write_json
     from edge_agent.errors import ConfigError
-    from edge_agent.pipeline.vanishing import VanishingOptions, estimate_from_frames, guess_camera
+    from edge_agent.pipeline.vanishing import (
+        HFOV_RANGE_DEG,
+        LANE_WIDTH_RANGE_M,
+        VanishingOptions,
+        estimate_from_frames,
+        guess_camera,
+    )
+    from edge_agent.sources.camera_file import read_camera
 
+    check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")
+    if args.lane_width is not None:
+        check_range(args.lane_width, "--lane-width", LANE_WIDTH_RANGE_M, "m")
     frames = [read_image(p) for p in args.frames]
     h, w = frames[0].shape[:2]
     for path, frame in zip(args.frames, frames, strict=True):
         if frame.shape[:2] != (h, w):
             raise ConfigError(f"image {path} is {frame.shape[1]}x{frame.shape[0]} px, the first is {w}x{h}")
-    initial = read_camera_file(args.camera) if args.camera else guess_camera(w, h, args.hfov, args.height_m)
+    initial = read_camera(args.camera) if args.camera else guess_camera(w, h, args.hfov, args.height_m)
     if (initial.width, initial.height) != (w, h):
         raise ConfigError(f"the camera file describes {initial.width}x{initial.height} px, the frames are {w}x{h}")
     result = estimate_from_frames(frames, initial, VanishingOptions(lane_width_m=args.lane_width))

@@ -42,7 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=1, help="images per model run (onnx)")
     parser.add_argument("--roi-top", type=float, metavar="PX", help="ignore image rows above this one (sky)")
     parser.add_argument("--roi-bottom", type=float, metavar="PX", help="ignore image rows below this one (bonnet)")
-    parser.add_argument("--hfov", type=float, default=60.0, help="assumed horizontal field of view without --camera")
+    parser.add_argument(
+        "--hfov",
+        type=float,
+        default=60.0,
+        help="assumed horizontal field of view without --camera, 10..170 degrees (default 60)",
+    )
     parser.add_argument("--height-m", type=float, default=1.5, help="assumed mounting height without --camera")
 
 
@@ -61,17 +66,17 @@ def _roi(args: argparse.Namespace, width: int, height: int) -> Any:
         raise ConfigError(f"--roi-top/--roi-bottom: {exc}") from None
 
 
-def _cameras(args: argparse.Namespace, images: dict[str, Any]) -> dict[tuple[int, int], Any]:
-    """One camera per image size: the camera file's, or the documented assumption."""
-    from edge_agent.commands._perception_io import read_camera_file
+def _cameras(args: argparse.Namespace, images: dict[str, Any]) -> tuple[dict[tuple[int, int], Any], list[str]]:
+    """One camera per image size: the camera file's, or the documented assumption; and notes on the latter."""
     from edge_agent.errors import ConfigError
     from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
+    from edge_agent.sources.camera_file import read_camera
 
     by_size: dict[tuple[int, int], list[Any]] = defaultdict(list)
     for image in images.values():
         by_size[(image.shape[1], image.shape[0])].append(image)
     if args.camera:
-        camera = read_camera_file(args.camera)
+        camera = read_camera(args.camera)
         for (w, h), _ in by_size.items():
             if (w, h) != (camera.width, camera.height):
                 bad = next(p for p, im in images.items() if (im.shape[1], im.shape[0]) == (w, h))
@@ -79,18 +84,34 @@ def _cameras(args: argparse.Namespace, images: dict[str, Any]) -> dict[tuple[int
                     f"image {bad} is {w}x{h} px but the camera file {args.camera} describes "
                     f"{camera.width}x{camera.height} px"
                 )
-        return {(camera.width, camera.height): camera}
-    cameras = {}
+        return {(camera.width, camera.height): camera}, []
+    cameras, notes = {}, []
     for (w, h), group in by_size.items():
-        guess = guess_camera(w, h, args.hfov, args.height_m)
+        try:
+            guess = guess_camera(w, h, args.hfov, args.height_m)
+        except ConfigError as exc:
+            raise ConfigError(f"--hfov/--height-m: {exc}") from None
         try:
             cameras[(w, h)] = estimate_from_frames(group, guess).camera
         except ConfigError:
             cameras[(w, h)] = guess.with_changes(pitch_deg=0.0)
-            print(
-                f"edge-agent detect: no vanishing point in the {w}x{h} images; assuming a level camera", file=sys.stderr
-            )
-    return cameras
+            notes.append(f"edge-agent detect: no vanishing point in the {w}x{h} images; assuming a level camera")
+    return cameras, notes
+
+
+def _classical_detector(args: argparse.Namespace, size: tuple[int, int], camera: Any) -> Any:
+    from edge_agent.errors import ConfigError
+    from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
+
+    config = ClassicalConfig(roi=_roi(args, *size))
+    try:
+        return ClassicalDetector(camera, config)
+    except ConfigError as exc:  # the camera sees no road: say which camera
+        assumed = f"(--hfov {args.hfov:g}, --height-m {args.height_m:g})"
+        source = (
+            f"camera file {args.camera}" if args.camera else f"the camera assumed for {size[0]}x{size[1]} {assumed}"
+        )
+        raise ConfigError(f"{source}: {exc}") from None
 
 
 def _detect_classical(
@@ -98,10 +119,9 @@ def _detect_classical(
 ) -> dict[str, list[Any]]:
     import numpy as np
 
-    from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
     from edge_agent.pipeline.image_lanes import boundaries_to_image
 
-    detectors = {size: ClassicalDetector(cam, ClassicalConfig(roi=_roi(args, *size))) for size, cam in cameras.items()}
+    detectors = {size: _classical_detector(args, size, cam) for size, cam in cameras.items()}
     out = {}
     for path, image in images.items():
         size = (image.shape[1], image.shape[0])
@@ -127,9 +147,11 @@ def _detect_onnx(args: argparse.Namespace, images: dict[str, Any]) -> dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import read_image
+    from edge_agent.commands._perception_io import check_range, read_image
     from edge_agent.errors import ConfigError
+    from edge_agent.pipeline.vanishing import HFOV_RANGE_DEG
 
+    check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")
     if not 0.0 <= args.threshold <= 1.0:
         raise ConfigError(f"--threshold {args.threshold} is outside 0..1")
     if args.batch_size < 1:
@@ -141,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
     if detector == "onnx":
         results = _detect_onnx(args, images)
     else:
-        results = _detect_classical(args, images, _cameras(args, images))
+        cameras, notes = _cameras(args, images)
+        results = _detect_classical(args, images, cameras)
+        for note in notes:  # after detection: an error (a camera that sees no road) is then the only line
+            print(note, file=sys.stderr)
     if args.json:
         payload = [{"image": p, "lanes": [lane.to_json() for lane in results[p]]} for p in args.images]
         print(json.dumps(payload))

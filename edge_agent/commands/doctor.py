@@ -87,11 +87,11 @@ def _onnx_check() -> dict[str, Any]:
 
 
 def _camera_check(path: str) -> dict[str, Any]:
-    from edge_agent.commands._perception_io import read_camera_file
     from edge_agent.errors import EdgeError
+    from edge_agent.sources.camera_file import read_camera
 
     try:
-        cam = read_camera_file(path)
+        cam = read_camera(path)
     except EdgeError as exc:
         return {"ok": False, "path": path, "problem": str(exc)}
     return {"ok": True, "path": path, "size": [cam.width, cam.height], "horizon_row": round(cam.horizon_row(), 1)}

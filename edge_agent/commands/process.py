@@ -7,6 +7,7 @@ to stdout.  Progress goes to stderr (rich) unless ``--quiet``.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -33,36 +34,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress display")
 
 
-def _write(out: Path, name: str, body: bytes) -> Path:
-    path = out / name
-    tmp = path.with_suffix(path.suffix + ".part")
-    tmp.write_bytes(body)
-    tmp.replace(path)
-    return path
+def _finite(value: float, option: str, *, positive: bool = False) -> float:
+    from edge_agent.errors import ConfigError
+
+    # NaN fails every comparison, so "<= 0" alone would let it through, and inf overflows round().
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise ConfigError(f"{option} must be a {'positive ' if positive else ''}finite number, got {value}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from edge_agent.errors import ConfigError
-    from edge_agent.processing import ProcessingConfig, RoadSource, process_recording, read_camera
+    from edge_agent.output import check_folder, make_folder, write_atomic
+    from edge_agent.processing import ProcessingConfig, RoadSource, process_recording
     from edge_agent.processing import Progress as Step
+    from edge_agent.sources.camera_file import read_camera
     from edge_agent.sources.osm import OsmFile
     from edge_agent.sources.overpass import OverpassEndpoint
     from edge_agent.uplink.kml import to_kml
 
+    check_folder(args.out)  # before any work; the folder itself is made once the inputs have been read
     fps = read_camera(args.camera).fps
-    if args.chunk_seconds <= 0:
-        raise ConfigError(f"--chunk-seconds must be positive, got {args.chunk_seconds}")
     config = ProcessingConfig(
         vehicle_id=args.vehicle_id,
-        clock_offset_s=args.clock_offset,
+        clock_offset_s=_finite(args.clock_offset, "--clock-offset"),
         polyline_form="plain" if args.plain or args.format == "kml" else "encoded",
-        chunk_frames=max(2, round(args.chunk_seconds * fps)),
+        chunk_frames=max(2, round(_finite(args.chunk_seconds, "--chunk-seconds", positive=True) * fps)),
         seed=args.seed,
     )
     source: RoadSource = OsmFile(args.osm) if args.osm is not None else OverpassEndpoint(args.overpass)
-    args.out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     lanes = 0
     with Progress(
@@ -74,10 +75,13 @@ def run(args: argparse.Namespace) -> int:
         def progress(step: Step) -> None:
             bar.update(task, completed=step.frames_done, total=step.frames_total, description=step.stage)
 
+        # process_recording reads the camera, video, GNSS log and roads before its first chunk, so a
+        # bad input fails here without leaving an empty --out behind.
         for chunk in process_recording(args.video, args.gps, args.camera, source, config, on_progress=progress):
+            make_folder(args.out)
             for k, body in enumerate(chunk.uploads):
                 data = to_kml(body) if args.format == "kml" else body.to_json_bytes()
-                written.append(_write(args.out, f"upload-{chunk.index:03d}-{k:02d}.{args.format}", data))
+                written.append(write_atomic(args.out / f"upload-{chunk.index:03d}-{k:02d}.{args.format}", data))
                 lanes += len(body.lanes)
     print(f"{len(written)} upload bodies with {lanes} lanes written to {args.out}")
     if not written:

@@ -43,6 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from edge_agent.errors import ConfigError
+    from edge_agent.output import check_folder
     from edge_agent.sim.runner import simulate
     from edge_agent.sim.scenario import load_scenario, validate_scenario
 
@@ -53,8 +54,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = validate_scenario(data, "--scale")
     if args.workers > (os.cpu_count() or 1) * 4:
         raise ConfigError(f"--workers {args.workers} is far more than the {os.cpu_count()} cores here")
-    if args.out.exists() and not args.out.is_dir():
-        raise ConfigError(f"--out {args.out} exists and is not a folder")
+    check_folder(args.out)
     start = time.perf_counter()
 
     def report(msg: str) -> None:

@@ -10,7 +10,6 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -23,6 +22,7 @@ from pydantic import (
 
 from edge_agent.errors import ConfigError
 from edge_agent.queue.outbox import OutboxLimits
+from edge_agent.sources.textfile import load_yaml
 from edge_agent.uplink.client import ClientSettings
 from edge_agent.uplink.sender import MeteredPolicy, NetworkState, SenderSettings
 
@@ -202,14 +202,7 @@ def parse_config(data: Any, *, source: str = "config", base_dir: Path | None = N
 
 
 def load_config(path: Path) -> DaemonConfig:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the configuration: {exc.strerror}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    data = load_yaml(path, f"configuration {path}", ConfigError)
     return parse_config(data, source=str(path), base_dir=path.resolve().parent)
 
 

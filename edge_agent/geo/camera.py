@@ -30,6 +30,12 @@ FloatArray = npt.NDArray[np.float64]
 _BODY_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
+IMAGE_SIDE_RANGE_PX = (16, 16384)  # width and height a camera (and calibrate scene's --size) may have
+# A focal length of more than this many image sides is a field of view under 2·atan(1/100) ≈ 1.15°:
+# no road camera has one (a long telephoto is ~10°), and past it projections overflow (fx 1e308).
+MAX_FOCAL_PER_SIDE = 50.0
+
+
 class CameraConfigError(ConfigError, ValueError):
     """A camera description with missing or physically impossible values."""
 
@@ -79,8 +85,9 @@ class CameraModel:
         problems: list[str] = []
         if not all(isinstance(v, int) for v in (self.width, self.height)):
             problems.append("width and height must be integers")
-        elif not (16 <= self.width <= 16384 and 16 <= self.height <= 16384):
-            problems.append(f"image size {self.width}x{self.height} is outside 16..16384 px")
+        elif not all(IMAGE_SIDE_RANGE_PX[0] <= v <= IMAGE_SIDE_RANGE_PX[1] for v in (self.width, self.height)):
+            lo, hi = IMAGE_SIDE_RANGE_PX
+            problems.append(f"image size {self.width}x{self.height} is outside {lo}..{hi} px")
         for name in ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "yaw_deg", "roll_deg", "fps"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -93,6 +100,11 @@ class CameraModel:
             problems.append("dist must be five finite numbers [k1, k2, p1, p2, k3]")
         if not (self.fx > 0 and self.fy > 0):
             problems.append(f"focal lengths must be positive (fx={self.fx}, fy={self.fy})")
+        elif max(self.fx, self.fy) > MAX_FOCAL_PER_SIDE * max(self.width, self.height):
+            problems.append(
+                f"focal lengths fx={self.fx:g}, fy={self.fy:g} exceed {MAX_FOCAL_PER_SIDE:g} times the image's "
+                f"larger side ({max(self.width, self.height)} px): a field of view under 1.2 degrees"
+            )
         if not (0.0 <= self.cx <= self.width and 0.0 <= self.cy <= self.height):
             problems.append(f"principal point ({self.cx}, {self.cy}) lies outside the image")
         if not (0.2 <= self.height_m <= 10.0):

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from edge_agent.errors import ConfigError
 from edge_agent.geo.camera import CameraModel
 
 FloatArray = npt.NDArray[np.float64]
@@ -91,6 +92,29 @@ def near_distance(camera: CameraModel, roi: Roi) -> float:
     return max(2.0, x) if np.isfinite(x) else 2.0
 
 
+# Less than this and no marking can be followed: too few rows to fit a boundary's curve, or a strip
+# narrower than the space between a marking and its neighbour.
+MIN_ROWS = 10
+MIN_WIDTH_M = 2.0
+
+
+def _check_usable(camera: CameraModel, roi: Roi, xs: FloatArray, valid: BoolArray, dy: float) -> None:
+    """ConfigError unless the image shows enough of the ground window to detect anything on."""
+    rows = int(valid.any(axis=1).sum())
+    width = float(valid.sum(axis=1).max(initial=0)) * dy
+    if rows >= MIN_ROWS and width >= MIN_WIDTH_M:
+        return
+    frame = f"the {camera.width}x{camera.height} image" + (" box" if roi.image_box is not None else "")
+    if xs[0] >= roi.x_far:
+        seen = f"the bottom of {frame} meets the road {xs[0]:.0f} m ahead, beyond the {roi.x_far:g} m searched"
+    else:
+        seen = (
+            f"{frame} shows {rows} rows of the road {xs[0]:.1f}..{roi.x_far:g} m ahead, at most {width:.1f} m "
+            f"across (needs {MIN_ROWS} rows, {MIN_WIDTH_M:g} m across)"
+        )
+    raise ConfigError(f"the camera sees no usable road area: {seen}; check fx, fy, dist and pitch_deg")
+
+
 @dataclass(frozen=True)
 class GroundGrid:
     """The sampling grid of one camera: distances, offsets, remap tables and the valid-cell mask."""
@@ -118,6 +142,7 @@ class GroundGrid:
         with np.errstate(invalid="ignore"):
             valid = (px[..., 0] >= u0) & (px[..., 0] <= u1) & (px[..., 1] >= v0) & (px[..., 1] <= v1)
         valid &= np.isfinite(px).all(axis=2)
+        _check_usable(camera, roi, xs, valid, spacing.dy)
         # Cells outside the frame read a constant border; they are masked out downstream anyway.
         safe = np.where(valid[..., None], px, -10.0).astype(np.float32)
         mx, my = np.ascontiguousarray(safe[..., 0]), np.ascontiguousarray(safe[..., 1])

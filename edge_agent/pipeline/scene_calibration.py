@@ -32,7 +32,7 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from edge_agent.errors import ConfigError
-from edge_agent.geo.camera import CameraConfigError, CameraModel
+from edge_agent.geo.camera import IMAGE_SIDE_RANGE_PX, CameraConfigError, CameraModel
 
 FloatArray = npt.NDArray[np.float64]
 _BODY_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
@@ -110,6 +110,10 @@ def estimate_camera_from_scene(
     if not (rectangle_width > 0 and rectangle_length > 0):
         raise ConfigError("rectangle width and length must be positive (metres)")
     width, height = image_size
+    # Before the estimate: a degenerate size gives a singular homography, not an impossible camera.
+    lo, hi = IMAGE_SIDE_RANGE_PX
+    if not (lo <= width <= hi and lo <= height <= hi):
+        raise ConfigError(f"image size {width}x{height} is outside {lo}..{hi} px")
     observed = order_trapezoid(trapezoid_px)
     corners = observed
     if intrinsics is not None:

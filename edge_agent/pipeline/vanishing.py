@@ -45,8 +45,18 @@ class VanishingCalibration:
     lane_width_m: float | None  # measured with the final camera
 
 
+# An assumed field of view outside this is no lens a road camera has: the focal length would put the
+# road outside the frame (or divide by zero at 0° and 180°).
+HFOV_RANGE_DEG = (10.0, 170.0)
+# Lane widths of real roads (narrow urban lanes to wide motorway lanes), as the scenario allows.
+LANE_WIDTH_RANGE_M = (2.0, 6.0)
+
+
 def guess_camera(width: int, height: int, hfov_deg: float = 60.0, height_m: float = 1.5) -> CameraModel:
     """The assumption without any calibration: square pixels, centred principal point, level camera."""
+    lo, hi = HFOV_RANGE_DEG
+    if not lo <= hfov_deg <= hi:
+        raise ConfigError(f"a horizontal field of view of {hfov_deg:g} degrees is outside {lo:g}..{hi:g}")
     f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
     return CameraModel(width, height, f, f, width / 2.0, height / 2.0, height_m, 0.0)
 
@@ -190,6 +200,11 @@ class VanishingOptions:
     detector: ClassicalConfig | None = None
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        lo, hi = LANE_WIDTH_RANGE_M
+        if self.lane_width_m is not None and not lo <= self.lane_width_m <= hi:
+            raise ConfigError(f"a lane width of {self.lane_width_m:g} m is outside {lo:g}..{hi:g} m")
+
 
 def estimate_from_frames(
     images: Sequence[npt.NDArray[np.uint8]], initial: CameraModel, options: VanishingOptions | None = None
@@ -284,7 +299,10 @@ def _refine_from(
 ) -> VanishingCalibration | None:
     result: VanishingCalibration | None = None
     for _ in range(max(opt.rounds, 1)):
-        detector = ClassicalDetector(camera, opt.detector)
+        try:
+            detector = ClassicalDetector(camera, opt.detector)
+        except ConfigError:  # a camera that sees no road (a start pitch far off, a tiny image): start failed
+            return result
         lines: list[FloatArray] = []
         widths: list[float] = []
         for image in images:

@@ -1,4 +1,4 @@
-"""``DIR/map.osm``: the OSM the edge map-matches against (OSM XML, written with pyosmium).
+"""``DIR/map.osm``: the OSM the edge map-matches against (OSM XML).
 
 For an OSM source, every ``highway`` way with a node near the road (the road itself, the opposite
 carriageway, ramps) is cut from the source file, complete with its nodes and tags.  For OpenDRIVE
@@ -10,10 +10,12 @@ Metadata (versions, users, timestamps) is left out so the file is reproducible.
 from __future__ import annotations
 
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from edge_agent.errors import SourceError
+from edge_agent.output import write_atomic
 from edge_agent.sim.road import Road
 
 OsmWayRow = tuple[int, list[int], dict[str, str]]
@@ -91,19 +93,37 @@ def synthesise_osm(road: Road) -> tuple[dict[int, tuple[float, float]], list[Osm
     return nodes, ways
 
 
-def write_osm(path: Path, nodes: dict[int, tuple[float, float]], ways: list[OsmWayRow]) -> None:
-    import osmium
-    from osmium.osm.mutable import Node, Way
+def _coord(value: float) -> str:
+    # OSM's fixed point, as libosmium prints it: 7 decimals, trailing zeros dropped.
+    q = round(value * 10_000_000)
+    sign, q = ("-" if q < 0 else ""), abs(q)
+    return f"{sign}{q // 10_000_000}.{q % 10_000_000:07d}".rstrip("0").rstrip(".")
 
-    writer = osmium.SimpleWriter(str(path), overwrite=True)
-    try:
-        for node_id in sorted(nodes):
-            lon, lat = nodes[node_id]
-            writer.add_node(Node(id=node_id, location=(lon, lat), tags={}))
-        for way_id, refs, tags in sorted(ways, key=lambda w: w[0]):
-            writer.add_way(Way(id=way_id, nodes=refs, tags=dict(sorted(tags.items()))))
-    finally:
-        writer.close()
+
+def _attr(text: str) -> str:
+    return quoteattr(text, {"\n": "&#10;", "\r": "&#13;", "\t": "&#9;"})
+
+
+def osm_xml(nodes: dict[int, tuple[float, float]], ways: list[OsmWayRow]) -> bytes:
+    """The OSM XML document of these nodes and ways, sorted by id (so the bytes are reproducible)."""
+    lines = ["<?xml version='1.0' encoding='UTF-8'?>", '<osm version="0.6" generator="edge-agent simulate">']
+    for node_id in sorted(nodes):
+        lon, lat = nodes[node_id]
+        lines.append(f'  <node id="{node_id}" lat="{_coord(lat)}" lon="{_coord(lon)}"/>')
+    for way_id, refs, tags in sorted(ways, key=lambda w: w[0]):
+        lines.append(f'  <way id="{way_id}">')
+        lines.extend(f'    <nd ref="{ref}"/>' for ref in refs)
+        lines.extend(f"    <tag k={_attr(k)} v={_attr(v)}/>" for k, v in sorted(tags.items()))
+        lines.append("  </way>")
+    lines.append("</osm>")
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+def write_osm(path: Path, nodes: dict[int, tuple[float, float]], ways: list[OsmWayRow]) -> None:
+    # Not pyosmium's SimpleWriter: one that fails mid-stream (a full disk) aborts the whole process
+    # when it is destroyed (libosmium throws from its destructor), and it writes under the final
+    # name.  The document is small (the OSM around one road), so it is built in memory instead.
+    write_atomic(path, osm_xml(nodes, ways))
 
 
 def write_map_osm(path: Path, road: Road, source: Path | None) -> int:

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from edge_agent.errors import OutputError
+from edge_agent.output import make_folder, reason, write_atomic
 from edge_agent.sim.dataroot import resolve_source
 from edge_agent.sim.fleet import Fleet, SimDrive, build_fleet
 from edge_agent.sim.gnss_files import write_csv, write_gpx
@@ -52,9 +54,9 @@ def write_recording_files(fleet: Fleet, drive: SimDrive, folder: Path) -> None:
 
 def _write_common(fleet: Fleet, out: Path) -> None:
     sc = fleet.scenario
-    (out / "scenario.yaml").write_text(sc.to_yaml())
-    (out / "ground_truth.geojson").write_text(ground_truth_geojson(fleet.road))
-    (out / "oracle.json").write_text(json.dumps(compute_oracle(fleet), indent=2) + "\n")
+    write_atomic(out / "scenario.yaml", sc.to_yaml().encode())
+    write_atomic(out / "ground_truth.geojson", ground_truth_geojson(fleet.road).encode())
+    write_atomic(out / "oracle.json", (json.dumps(compute_oracle(fleet), indent=2) + "\n").encode())
     source = resolve_source(sc.road.file) if sc.road.source == "osm" else None
     write_map_osm(out / "map.osm", fleet.road, source)
     index = [
@@ -70,7 +72,7 @@ def _write_common(fleet: Fleet, out: Path) -> None:
         }
         for d in fleet.drives
     ]
-    (out / "drives.json").write_text(json.dumps(index, indent=2) + "\n")
+    write_atomic(out / "drives.json", (json.dumps(index, indent=2) + "\n").encode())
 
 
 # ---------------------------------------------------------------------- rendering workers
@@ -141,16 +143,25 @@ def simulate(
 ) -> Fleet:
     """Write the whole simulation into ``out``; returns the fleet that was written."""
     say = report or (lambda _msg: None)
-    out.mkdir(parents=True, exist_ok=True)
-    fleet = build_fleet(scenario)
+    fleet = build_fleet(scenario)  # reads the road source first: a bad one leaves no folder behind
+    make_folder(out)
+    try:
+        _write_all(fleet, out, uploads_only, workers, max_frames, say)
+    except OSError as exc:
+        # Any file of the layout may be the one that fails (a full disk, a read-only mount).
+        where = exc.filename if exc.filename is not None else out
+        raise OutputError(f"cannot write {where}: {reason(exc)}") from None
+    return fleet
+
+
+def _write_all(fleet: Fleet, out: Path, uploads_only: bool, workers: int, max_frames: int | None, say: Report) -> None:
     _write_common(fleet, out)
     if uploads_only:
         for d in fleet.drives:
             write_truth(fleet, d, out / d.plan.name / "truth")
         n = _write_uploads(fleet, out, say)
         say(f"{n} upload bodies in {out / 'uploads'}")
-        return fleet
+        return
     for d in fleet.drives:
         write_recording_files(fleet, d, out / d.plan.name)
     _render_all(fleet, out, workers, max_frames, say)
-    return fleet

@@ -17,6 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from edge_agent.errors import ConfigError
+from edge_agent.sources.textfile import parse_yaml, read_text
 
 SCHEMA = "hdmap-sim-scenario/1"
 Pos = Annotated[float, Field(gt=0.0)]
@@ -279,13 +280,6 @@ def load_scenario(path: Path | None) -> Scenario:
         text = resources.files("edge_agent.sim").joinpath("scenarios/default.yaml").read_text(encoding="utf-8")
         where = "built-in scenario"
     else:
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"cannot read scenario file {path}: {exc.strerror}") from None
-        where = str(path)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{where}: not valid YAML ({exc})") from None
-    return validate_scenario(data, where)
+        where = f"scenario file {path}"
+        text = read_text(path, where, ConfigError)
+    return validate_scenario(parse_yaml(text, where, ConfigError), where)

@@ -8,7 +8,6 @@ checked against each other before anything runs (:class:`OnnxLaneDetector`).  No
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from typing import Any
 from edge_agent.errors import ModelError
 from edge_agent.pipeline.onnx.card import ModelCard
 from edge_agent.pipeline.onnx.detector import OnnxLaneDetector
+from edge_agent.sources.textfile import load_json, load_yaml
 
 SIDECAR_SUFFIXES = (".lane.yaml", ".lane.yml", ".lane.json", ".yaml", ".yml", ".json")
 
@@ -43,20 +43,9 @@ def find_card(model_path: Path) -> Path:
 
 def load_card(path: str | Path) -> ModelCard:
     card_path = Path(path)
-    try:
-        text = card_path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ModelError(f"model card {card_path}: cannot be read ({exc.strerror or exc})") from exc
-    try:
-        if card_path.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            import yaml
-
-            data = yaml.safe_load(text)
-    except Exception as exc:  # json.JSONDecodeError or yaml.YAMLError: both mean "not a card"
-        raise ModelError(f"model card {card_path}: not valid {card_path.suffix.lstrip('.') or 'YAML'}: {exc}") from exc
-    return ModelCard.from_dict(data, where=f"model card {card_path}")
+    where = f"model card {card_path}"
+    load = load_json if card_path.suffix.lower() == ".json" else load_yaml
+    return ModelCard.from_dict(load(card_path, where, ModelError), where=where)
 
 
 def load_lane_model(

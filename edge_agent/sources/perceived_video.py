@@ -11,7 +11,7 @@ import hashlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from edge_agent.errors import SourceError
+from edge_agent.errors import ConfigError, SourceError
 from edge_agent.geo.camera import CameraModel
 from edge_agent.pipeline.types import FramePerception
 
@@ -40,11 +40,12 @@ class VideoPerception:
     ``start`` so that tracks are confirmed when the chunk begins; their output is dropped.
     """
 
-    def __init__(self, video: Path, camera: CameraModel) -> None:
+    def __init__(self, video: Path, camera: CameraModel, camera_name: str = "the camera") -> None:
         from edge_agent.sources.video import VideoSource
 
         self._video = VideoSource(video, camera)
         self._camera = camera
+        self._camera_name = camera_name  # e.g. "camera file cam.json", for errors of the camera itself
         self._path = video
         count = self._video.frame_count
         self._n = count if count is not None else sum(1 for _ in self._video)
@@ -68,7 +69,10 @@ class VideoPerception:
         warm = max(0, start - WARMUP_FRAMES)
         from edge_agent.pipeline.perception import Perception, PerceptionConfig
 
-        perception = Perception(self._camera, PerceptionConfig(luma_levels=self._video.luma_levels))
+        try:
+            perception = Perception(self._camera, PerceptionConfig(luma_levels=self._video.luma_levels))
+        except ConfigError as exc:  # a camera that sees no road: say which file describes it
+            raise ConfigError(f"{self._camera_name}: {exc}") from None
         # The classical detector reads brightness only: the decoder's luma plane, without colour conversion.
         self._iter = perception.run(self._video.frames(warm, luma=perception.takes_luma))
         self._next = warm

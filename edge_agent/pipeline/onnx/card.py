@@ -8,6 +8,7 @@ keys are errors (a typo must not silently fall back to a default).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Any, Literal, cast, get_args
 
@@ -138,14 +139,32 @@ def _no_unknown(data: dict[str, Any], allowed: set[str], where: str) -> None:
         raise ModelError(f"{where}: unknown key(s) {', '.join(unknown)}")
 
 
+def _is_number(value: Any) -> bool:
+    # YAML reads "abc", "yes" and ".nan" as a str, a bool and a float NaN: none is a usable number.
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _number(value: Any, where: str) -> float:
+    if not _is_number(value):
+        raise ModelError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
 def _numbers(value: Any, n: int, where: str) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != n or not all(_is_number(v) for v in value):
+        raise ModelError(f"{where} must be a list of {n} finite numbers, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+def _integers(value: Any, n: int, where: str) -> tuple[int, ...]:
+    # 320.7 would be truncated to 320 without a word: a size is a whole number of pixels.
     if (
         not isinstance(value, (list, tuple))
         or len(value) != n
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)
     ):
-        raise ModelError(f"{where} must be a list of {n} numbers, got {value!r}")
-    return tuple(float(v) for v in value)
+        raise ModelError(f"{where} must be a list of {n} integers, got {value!r}")
+    return tuple(value)
 
 
 def _input_spec(family: Family, raw: Any, where: str) -> InputSpec:
@@ -153,9 +172,12 @@ def _input_spec(family: Family, raw: Any, where: str) -> InputSpec:
         raise ModelError(f"{where} must be a mapping")
     _no_unknown(raw, {"name", "hw", "color", "scale", "mean", "std", "interp", "roi"}, where)
     merged = {**_INPUT_DEFAULTS[family], **{k: v for k, v in raw.items() if k != "roi"}}
-    roi = {**_INPUT_DEFAULTS[family]["roi"], **(raw.get("roi") or {})}
+    raw_roi = raw.get("roi") or {}
+    if not isinstance(raw_roi, dict):
+        raise ModelError(f"{where}.roi must be a mapping (mode, cut_top_frac, crop_ratio, box_px), got {raw_roi!r}")
+    roi = {**_INPUT_DEFAULTS[family]["roi"], **raw_roi}
     _no_unknown(roi, {"mode", "cut_top_frac", "crop_ratio", "box_px"}, f"{where}.roi")
-    h, w = (int(v) for v in _numbers(merged["hw"], 2, f"{where}.hw"))
+    h, w = _integers(merged["hw"], 2, f"{where}.hw")
     if not (8 <= h <= 4096 and 8 <= w <= 4096):
         raise ModelError(f"{where}.hw {h}x{w} is not a plausible input size")
     if merged["color"] not in ("bgr", "rgb"):
@@ -165,8 +187,8 @@ def _input_spec(family: Family, raw: Any, where: str) -> InputSpec:
         raise ModelError(f"{where}.std must be positive, got {std}")
     if roi["mode"] not in ("cut_top", "full", "resize_bottom_crop"):
         raise ModelError(f"{where}.roi.mode must be cut_top, full or resize_bottom_crop, got {roi['mode']!r}")
-    cut = float(roi.get("cut_top_frac", 0.0))
-    crop = float(roi.get("crop_ratio", 1.0))
+    cut = _number(roi.get("cut_top_frac", 0.0), f"{where}.roi.cut_top_frac")
+    crop = _number(roi.get("crop_ratio", 1.0), f"{where}.roi.crop_ratio")
     if not (0.0 <= cut < 0.95 and 0.05 < crop <= 1.0):
         raise ModelError(f"{where}.roi: cut_top_frac must be in [0, 0.95) and crop_ratio in (0.05, 1]")
     box = roi.get("box_px")
@@ -177,7 +199,7 @@ def _input_spec(family: Family, raw: Any, where: str) -> InputSpec:
     if interp not in ("linear", "area", "nearest"):
         raise ModelError(f"{where}.interp must be linear, area or nearest, got {interp!r}")
     scale = merged.get("scale", 1.0 / 255.0)
-    if not isinstance(scale, (int, float)) or not scale > 0:
+    if not _is_number(scale) or not scale > 0:
         raise ModelError(f"{where}.scale must be a positive number, got {scale!r}")
     name = merged.get("name")
     return InputSpec(
@@ -209,6 +231,9 @@ def _outputs(family: Family, raw: Any, where: str) -> dict[str, str | int]:
     return out
 
 
+_DECODER_FLOATS = ("conf_threshold", "nms_thres_px", "row_min_frac", "col_min_frac")
+
+
 def _decoder_spec(family: Family, raw: Any, where: str) -> DecoderSpec:
     if not isinstance(raw, dict):
         raise ModelError(f"{where} must be a mapping")
@@ -222,6 +247,10 @@ def _decoder_spec(family: Family, raw: Any, where: str) -> DecoderSpec:
         value = merged[f.name]
         if f.name in ("row_anchor", "col_anchor"):
             value = _numbers(value, 2, f"{where}.{f.name}")
+        elif f.name in _DECODER_FLOATS:
+            value = _number(value, f"{where}.{f.name}")
+        elif f.name == "length_normalised" and not isinstance(value, bool):
+            raise ModelError(f"{where}.length_normalised must be true or false, got {value!r}")
         elif f.name in ("row_lanes", "col_lanes"):
             if not isinstance(value, (list, tuple)) or not all(isinstance(v, int) and v >= 0 for v in value):
                 raise ModelError(f"{where}.{f.name} must be a list of lane indices")
@@ -238,8 +267,11 @@ def _check_decoder(spec: DecoderSpec, where: str) -> None:
         problems.append(f"scores must be logits or probs, got {spec.scores!r}")
     if spec.x_units not in ("normalised", "pixels"):
         problems.append(f"x_units must be normalised or pixels, got {spec.x_units!r}")
-    if not 0.0 <= spec.conf_threshold <= 1.0:
-        problems.append(f"conf_threshold {spec.conf_threshold} is outside 0..1")
+    for name in ("conf_threshold", "row_min_frac", "col_min_frac"):
+        if not 0.0 <= getattr(spec, name) <= 1.0:
+            problems.append(f"{name} {getattr(spec, name)} is outside 0..1")
+    if not spec.nms_thres_px > 0:
+        problems.append(f"nms_thres_px must be positive, got {spec.nms_thres_px}")
     for name in ("num_points", "max_lanes", "num_row", "num_col", "num_cell_row", "num_cell_col"):
         value = getattr(spec, name)
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:

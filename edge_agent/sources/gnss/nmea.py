@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
 from pathlib import Path
 
 from edge_agent.errors import SourceError
@@ -77,6 +77,10 @@ def _rmc(f: list[str], ep: _Epoch) -> bool:
     if len(d) != 6:
         raise ValueError(f"date {d!r} is not ddmmyy")
     ep.date = (2000 + int(d[4:6]), int(d[2:4]), int(d[0:2]))
+    try:
+        date(*ep.date)  # here, where the error can name the line, not when the times are assigned
+    except ValueError:
+        raise ValueError(f"date {d!r} is not a valid ddmmyy date") from None
     return True
 
 

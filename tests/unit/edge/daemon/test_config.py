@@ -77,6 +77,22 @@ def test_not_yaml_and_not_a_mapping(tmp_path):
         load_config(tmp_path / "absent.yaml")
 
 
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"vehicle_id: v\xe9h\n", "byte offset 13: not UTF-8 text"),
+        (b"[" * 100_000 + b"]" * 100_000, "not usable YAML: nested too deeply"),
+        (b"vehicle_id: " + b"7" * 5001 + b"\n", "not usable YAML: Exceeds the limit"),
+    ],
+)
+def test_config_files_that_are_not_yaml_text(tmp_path, content, message):
+    path = tmp_path / "cfg.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError, match=r"cfg\.yaml") as info:
+        load_config(path)
+    assert message in str(info.value)
+
+
 def test_cli_reports_a_config_error_on_one_line(tmp_path, capsys):
     path = write_config(tmp_path, "http://127.0.0.1:9")
     data = yaml.safe_load(path.read_text())

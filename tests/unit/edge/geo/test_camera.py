@@ -68,6 +68,8 @@ def test_points_behind_camera_are_nan():
         ({"width": 1920.5}, "integer"),
         ({"dist": [0, 0, 0]}, "dist"),
         ({"bogus": 1}, "unknown"),
+        ({"fx": 1e308, "fy": 1e308}, "exceed 50 times the image's larger side"),  # overflowed projections
+        ({"fy": 1920 * 50 + 1.0}, "exceed 50 times"),
     ],
 )
 def test_impossible_camera_files_are_rejected(change, message):
@@ -75,6 +77,11 @@ def test_impossible_camera_files_are_rejected(change, message):
     base.update(change)
     with pytest.raises(CameraConfigError, match=message):
         CameraModel.from_dict(base)
+
+
+def test_the_longest_plausible_focal_length_is_accepted():
+    cam = CameraModel(1920, 1440, 1920 * 50.0, 1920 * 50.0, 960.0, 720.0, 1.35, 2.0)
+    assert cam.fx == 96000.0
 
 
 def test_json_round_trip():

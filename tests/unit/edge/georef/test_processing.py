@@ -118,3 +118,97 @@ def test_process_command_errors_are_one_line(recording, tmp_path: Path, capsys: 
     with pytest.raises(SystemExit):
         main(["process", "--video", "v.mp4", "--gps", str(gnss), "--camera", str(camera), "--out", "x"])
     assert "one of the arguments --osm --overpass is required" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "content",
+    [
+        b'{"width": "\xff\xfe"}',  # not UTF-8
+        b'{"width": ' + b"1" * 5001 + b"}",  # an integer past Python's 4300-digit conversion limit
+        b"[" * 100_000 + b"]" * 100_000,  # deeper than the recursion limit
+    ],
+    ids=["latin1", "5001-digits", "deep"],
+)
+def test_camera_files_that_are_not_json_text_name_the_file(recording, tmp_path: Path, content: bytes) -> None:
+    drive, gnss, _, osm = recording
+    camera = tmp_path / "cam.json"
+    camera.write_bytes(content)
+    with pytest.raises(SourceError, match=r"camera file .*cam\.json: (byte offset \d+: not UTF-8|not usable JSON)"):
+        next(iter(process_recording(SyntheticPerception(drive), gnss, camera, osm, ProcessingConfig(seed=5))))
+
+
+def _process_args(recording, out: Path, *extra: str) -> list[str]:
+    _, gnss, camera, osm = recording
+    return ["process", "--video", "v.mp4", "--gps", str(gnss), "--camera", str(camera), "--osm", str(osm.path),
+            "--out", str(out), "--quiet", "--seed", "1", *extra]  # fmt: skip
+
+
+@pytest.fixture
+def synthetic_video(recording, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`process --video` perceives the synthetic drive (one chunk, one upload body: upload-000-00.json)."""
+    from edge_agent import processing
+
+    monkeypatch.setattr(processing, "video_perception", lambda *_args: SyntheticPerception(recording[0]))
+
+
+def _one_line_error(main_args: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    from edge_agent.cli import main
+
+    assert main(main_args) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+def test_process_out_that_cannot_be_made(recording, synthetic_video, tmp_path: Path, capsys) -> None:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert "--out" in _one_line_error(_process_args(recording, a_file), capsys)
+    assert "a_file is not a folder" in _one_line_error(_process_args(recording, a_file / "sub"), capsys)
+    err = _one_line_error(_process_args(recording, Path("/proc/edge-agent-test")), capsys)
+    assert "/proc/edge-agent-test: cannot create the folder" in err
+
+
+def test_process_out_that_cannot_be_written_leaves_no_part_file(
+    recording, synthetic_video, tmp_path: Path, capsys
+) -> None:
+    from edge_agent.cli import main
+
+    out = tmp_path / "out"
+    (out / "upload-000-00.json.part").mkdir(parents=True)  # a folder where the temporary file goes
+    err = _one_line_error(_process_args(recording, out), capsys)
+    assert "upload-000-00.json.part is a folder" in err and (out / "upload-000-00.json.part").is_dir()
+    if Path("/dev/full").exists():  # a full disk: every write fails with ENOSPC
+        full = tmp_path / "full"
+        full.mkdir()
+        (full / "upload-000-00.json.part").symlink_to("/dev/full")
+        err = _one_line_error(_process_args(recording, full), capsys)
+        assert "upload-000-00.json: No space left on device" in err
+        assert list(full.iterdir()) == []  # neither the part file nor a truncated body
+    ok = tmp_path / "ok"
+    assert main(_process_args(recording, ok)) == 0
+    assert [p.name for p in ok.iterdir()] == ["upload-000-00.json"]
+
+
+def test_process_checks_its_inputs_before_making_out(recording, tmp_path: Path, monkeypatch, capsys) -> None:
+    from edge_agent import processing
+    from edge_agent.cli import main
+
+    _, gnss, camera, osm = recording
+    out = tmp_path / "out"
+    args = ["process", "--gps", str(gnss), "--camera", str(camera), "--out", str(out)]
+    assert main([*args, "--video", str(tmp_path / "nope.mp4"), "--osm", str(osm.path)]) == 1
+    assert "nope.mp4: no such file" in capsys.readouterr().err and not out.exists()
+    monkeypatch.setattr(processing, "video_perception", lambda *_args: SyntheticPerception(recording[0]))
+    assert main([*args, "--video", "v.mp4", "--osm", str(tmp_path / "nope.osm")]) == 1
+    assert "nope.osm: no such OSM file" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("option", ["--chunk-seconds", "--clock-offset"])
+@pytest.mark.parametrize("value", ["nan", "inf"])
+def test_process_numbers_must_be_finite(recording, tmp_path: Path, capsys, option: str, value: str) -> None:
+    err = _one_line_error(_process_args(recording, tmp_path / "out", f"{option}={value}"), capsys)
+    assert f"{option} must be a" in err and "finite number" in err
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ConfigError, match="clock_offset_s"):
+        ProcessingConfig(clock_offset_s=float(value))

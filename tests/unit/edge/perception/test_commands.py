@@ -151,3 +151,73 @@ def test_calibrate_chessboard_on_the_udacity_photos(data_dir, tmp_path, capsys):
     rms = float(printed.out.split("RMS reprojection error ")[1].split()[0])
     assert rms < 1.0
     assert "calibration15.jpg" in printed.err and "calibration1.jpg" in printed.err
+
+
+def _one_line_error(argv, capsys) -> str:
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("content", "reason"),
+    [
+        (b'{"width": "\xff"}', "byte offset 11: not UTF-8 text"),
+        (b'{"width": ' + b"9" * 5001 + b"}", "not usable JSON: Exceeds the limit (4300 digits)"),
+        (b"[" * 100_000 + b"]" * 100_000, "not usable JSON: nested too deeply"),
+    ],
+)
+def test_detect_names_a_camera_file_that_is_not_json_text(road_image, tmp_path, capsys, content, reason):
+    path = tmp_path / "cam.json"
+    path.write_bytes(content)
+    err = _one_line_error(["detect", str(road_image), "--camera", str(path)], capsys)
+    assert f"camera file {path}: {reason}" in err
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"fx": 0.001, "fy": 0.001}, "sees no usable road area"),
+        ({"dist": [-5.0, 0.0, 0.0, 0.0, 0.0]}, "sees no usable road area"),
+        ({"pitch_deg": -40.0}, "sees no usable road area"),  # the camera looks at the sky
+        ({"fx": 1e308, "fy": 1e308}, "exceed 50 times the image's larger side"),
+    ],
+)
+def test_detect_refuses_a_camera_that_sees_no_road(road_image, tmp_path, capsys, change, message):
+    path = tmp_path / "cam.json"
+    path.write_text(json.dumps(SMALL_CAMERA.to_dict() | change))
+    err = _one_line_error(["detect", str(road_image), "--camera", str(path)], capsys)
+    assert f"camera file {path}: " in err and message in err
+
+
+@pytest.mark.parametrize("shape", [(16, 640), (5000, 17)])
+def test_detect_on_images_too_small_to_show_road(tmp_path, capsys, shape):
+    path = tmp_path / "noise.png"
+    cv2.imwrite(str(path), np.random.default_rng(0).integers(0, 255, (*shape, 3), dtype=np.uint8))
+    err = _one_line_error(["detect", str(path)], capsys)
+    assert f"the camera assumed for {shape[1]}x{shape[0]}" in err and "sees no usable road area" in err
+
+
+@pytest.mark.parametrize("hfov", ["0", "1", "179.9", "180", "nan"])
+def test_hfov_must_be_a_plausible_field_of_view(road_image, tmp_path, capsys, hfov):
+    err = _one_line_error(["detect", str(road_image), "--hfov", hfov], capsys)
+    assert "--hfov" in err and "outside 10..170 degrees" in err
+    out = tmp_path / "van.json"
+    err = _one_line_error(["calibrate", "vanishing", str(road_image), "--hfov", hfov, "--out", str(out)], capsys)
+    assert "outside 10..170 degrees" in err and not out.exists()
+
+
+@pytest.mark.parametrize("width", ["0", "1000", "-3", "nan"])
+def test_calibrate_vanishing_needs_a_plausible_lane_width(road_image, tmp_path, capsys, width):
+    out = tmp_path / "van.json"
+    argv = ["calibrate", "vanishing", str(road_image), "--lane-width", width, "--out", str(out)]
+    err = _one_line_error(argv, capsys)
+    assert "--lane-width" in err and "outside 2..6 m" in err and not out.exists()
+
+
+@pytest.mark.parametrize(("size", "message"), [("0x0", "--size needs a positive"), ("10x10", "outside 16..16384")])
+def test_calibrate_scene_checks_the_size_before_estimating(tmp_path, capsys, size, message):
+    out = tmp_path / "scene.json"
+    argv = ["calibrate", "scene", "--corners", "700,900 1220,900 1010,760 905,760", "--size", size, "--out", str(out)]
+    assert message in _one_line_error(argv, capsys) and not out.exists()

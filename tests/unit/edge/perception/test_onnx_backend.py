@@ -141,8 +141,26 @@ def test_model_files_and_cards_that_cannot_be_used(tmp_path: Path):
     with pytest.raises(ModelError, match="not a usable ONNX model"):
         load_lane_model(tmp_path / "junk.onnx")
     (tmp_path / "junk.lane.json").write_text("{not json")
-    with pytest.raises(ModelError, match="not valid json"):
+    with pytest.raises(ModelError, match="not valid JSON"):
         load_lane_model(tmp_path / "junk.onnx")
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "message"),
+    [
+        ("m.lane.yaml", b'family: clrnet\ninput: {color: "\xff"}\n', "not UTF-8 text"),
+        ("m.lane.json", b'{"family": "\xe9"}', "not UTF-8 text"),
+        ("m.lane.json", b"[" * 100_000 + b"]" * 100_000, "not usable JSON: nested too deeply"),
+        ("m.lane.yaml", b"[" * 100_000 + b"]" * 100_000, "not usable YAML: nested too deeply"),
+        ("m.lane.yaml", b"family: " + b"1" * 5001, "not usable YAML: Exceeds the limit"),
+    ],
+)
+def test_card_files_that_are_not_text_of_their_format(tmp_path: Path, name: str, content: bytes, message: str):
+    from edge_agent.sources.model import load_card
+
+    (tmp_path / name).write_bytes(content)
+    with pytest.raises(ModelError, match=f"model card .*{name}: .*{message}"):
+        load_card(tmp_path / name)
 
 
 @pytest.mark.parametrize(
@@ -154,6 +172,18 @@ def test_model_files_and_cards_that_cannot_be_used(tmp_path: Path):
         ({"family": "clrnet", "input": {"roi": {"mode": "middle"}}}, "roi.mode"),
         ({"family": "clrnet", "decoder": {"conf_threshold": 2}}, "outside 0..1"),
         ({"family": "ufldv2", "outputs": {"loc": "x"}}, "unknown key"),
+        # Values of the wrong type are ModelErrors too, not TypeErrors or silent truncations.
+        ({"family": "clrnet", "input": {"roi": 5}}, r"input\.roi must be a mapping"),
+        ({"family": "clrnet", "input": {"roi": {"cut_top_frac": "abc"}}}, r"roi\.cut_top_frac must be a finite"),
+        ({"family": "clrnet", "decoder": {"conf_threshold": "abc"}}, r"conf_threshold must be a finite number"),
+        ({"family": "clrnet", "decoder": {"nms_thres_px": "abc"}}, r"nms_thres_px must be a finite number"),
+        ({"family": "clrnet", "decoder": {"nms_thres_px": -1}}, r"nms_thres_px must be positive"),
+        ({"family": "clrnet", "input": {"std": [float("nan"), 1, 1]}}, r"std must be a list of 3 finite numbers"),
+        ({"family": "clrnet", "input": {"mean": [float("nan"), 0, 0]}}, r"mean must be a list of 3 finite numbers"),
+        ({"family": "clrnet", "input": {"std": [0.2, float("inf"), 1]}}, r"std must be a list of 3 finite numbers"),
+        ({"family": "clrnet", "input": {"hw": [320.7, 800]}}, r"hw must be a list of 2 integers"),
+        ({"family": "clrnet", "input": {"scale": float("inf")}}, r"scale must be a positive number"),
+        ({"family": "clrnet", "decoder": {"length_normalised": "yes"}}, r"length_normalised must be true or false"),
     ],
 )
 def test_card_validation(card, message):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from edge_agent.pipeline.birdseye import GroundGrid, Roi
 from edge_agent.pipeline.candidates import CandidateConfig, find_candidates
@@ -68,3 +69,23 @@ def test_grid_rejects_frames_of_another_size():
 
     with pytest.raises(ValueError, match="camera is 960x720"):
         grid.sample(np.zeros((100, 100, 3), np.uint8))
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"fx": 0.001, "fy": 0.001},  # the whole road within a pixel
+        {"dist": (-5.0, 0.0, 0.0, 0.0, 0.0)},  # distortion folds the road out of the frame
+        {"pitch_deg": -40.0},  # looking at the sky
+        {"width": 640, "height": 16, "cx": 320.0, "cy": 8.0, "pitch_deg": 0.0},  # road only beyond x_far
+    ],
+)
+def test_grid_of_a_camera_that_sees_no_road_is_a_config_error(change):
+    from edge_agent.errors import ConfigError
+    from edge_agent.pipeline.detect_classical import ClassicalDetector
+
+    camera = SMALL_CAMERA.with_changes(**change)
+    with pytest.raises(ConfigError, match="the camera sees no usable road area"):
+        GroundGrid.build(camera, Roi())
+    with pytest.raises(ConfigError, match="the camera sees no usable road area"):
+        ClassicalDetector(camera)  # was a ValueError from np.gradient of a one-row grid

@@ -68,3 +68,9 @@ def test_bad_trapezoids(corners, message):
 def test_intrinsics_of_another_size_are_refused():
     with pytest.raises(ConfigError, match="1920x1440 px but the image is 1280x720"):
         estimate_camera_from_scene(_trapezoid(THESIS), 3.65, 4.0, (1280, 720), intrinsics=THESIS)
+
+
+@pytest.mark.parametrize("size", [(0, 0), (10, 1440), (1920, 20000)])
+def test_an_impossible_image_size_is_refused_before_the_estimate(size):
+    with pytest.raises(ConfigError, match=f"image size {size[0]}x{size[1]} is outside 16..16384 px"):
+        estimate_camera_from_scene(_trapezoid(THESIS), 3.65, 4.0, size)

@@ -80,6 +80,17 @@ def test_frames_of_the_wrong_size_for_the_camera(tmp_path: Path):
     assert len(list(VideoSource(tmp_path / "v.mp4", ok))) == 3
 
 
+def test_a_camera_that_sees_no_road_names_its_file(tmp_path: Path):
+    """pitch_deg -40 passes the camera checks but looks at the sky: an error, not a run that finds nothing."""
+    from edge_agent.errors import ConfigError
+    from edge_agent.sources.perceived_video import VideoPerception
+
+    sky = CameraModel(160, 120, 100.0, 100.0, 80.0, 60.0, 1.35, -40.0)
+    source = VideoPerception(_write(tmp_path / "v.mp4", "mp4v", 3), sky, "camera file cam.json")
+    with pytest.raises(ConfigError, match=r"camera file cam\.json: the camera sees no usable road area"):
+        list(source.frames(0, 3))
+
+
 def test_a_range_of_frames(tmp_path: Path):
     source = VideoSource(_write(tmp_path / "v.mp4", "mp4v"))
     got = list(source.frames(5, 9))

@@ -59,6 +59,33 @@ def test_uploads_only_from_the_command_line(tmp_path: Path, capsys: pytest.Captu
     assert any((out / "uploads").iterdir())
 
 
+def _simulate_error(tmp_path: Path, out: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(small_scenario(**{"drives.count": 1}).to_yaml())
+    assert main(["simulate", "--scenario", str(scenario), "--uploads-only", "--quiet", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+def test_an_out_that_cannot_be_a_folder_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert "--out" in _simulate_error(tmp_path, a_file, capsys) and a_file.read_text() == ""
+    assert "a_file is not a folder" in _simulate_error(tmp_path, a_file / "sim", capsys)
+    assert "cannot create the folder" in _simulate_error(tmp_path, Path("/proc/edge-agent-sim"), capsys)
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full to play a full disk")
+def test_a_full_disk_leaves_no_truncated_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "map.osm.part").symlink_to("/dev/full")  # map.osm is written there first: ENOSPC
+    err = _simulate_error(tmp_path, out, capsys)
+    assert f"cannot write {out / 'map.osm'}: No space left on device" in err
+    assert not (out / "map.osm").exists() and not (out / "map.osm.part").exists()
+
+
 @pytest.mark.slow
 def test_parallel_workers_write_the_same_bytes(tmp_path: Path):
     sc = small_scenario(**{"drives.count": 2})

@@ -59,6 +59,25 @@ def test_unreadable_and_non_mapping_files(tmp_path: Path):
         load_scenario(tmp_path / "broken.yaml")
 
 
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"name: \xe9t\xe9\n", "byte offset 6: not UTF-8 text"),
+        (b"seed: " + b"1" * 5001 + b"\n", "not usable YAML: Exceeds the limit (4300 digits)"),
+        (b"[" * 100_000 + b"]" * 100_000, "not usable YAML: nested too deeply"),
+        (b"drives: {first_day: 2026-13-45}\n", "not usable YAML: month must be in 1..12"),
+        (b"road: {source: [\n", "not valid YAML"),
+    ],
+)
+def test_files_that_are_not_yaml_text_are_one_line_errors(tmp_path: Path, content: bytes, message: str):
+    path = tmp_path / "s.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as err:
+        load_scenario(path)
+    assert f"scenario file {path}: " in str(err.value) and message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
 def test_missing_data_root_says_what_to_set(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     monkeypatch.setenv("HDMAP_DATA", str(tmp_path / "nowhere"))
     with pytest.raises(ConfigError, match="HDMAP_DATA"):

@@ -115,6 +115,10 @@ def test_nmea_errors_name_the_line(tmp_path: Path) -> None:
     bad_field = [*good, _nmea("GPRMC,100001.00,A,4238.6280,Q,08311.1900,W,1,1,141226,,,A")]
     with pytest.raises(SourceError, match="line 3: bad RMC sentence: hemisphere 'Q'"):
         read_gnss(_write(tmp_path, "e.nmea", "\n".join(bad_field)))
+    for date in ("999999", "300226", "001226"):  # valid checksums, but no such day
+        bad_date = [*good, _rmc("GP", "100001.00", date)]
+        with pytest.raises(SourceError, match=f"f\\.nmea: line 3: bad RMC sentence: date '{date}' is not a valid"):
+            read_gnss(_write(tmp_path, "f.nmea", "\n".join(bad_date)))
 
 
 CSV = "t,lat,lon,alt,speed\n" + "\n".join(
