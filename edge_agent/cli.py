@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -38,7 +39,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# FFmpeg and OpenCV print their own lines for a file they cannot read ("moov atom not found"), beside
+# the one-line error the command gives; they are read when OpenCV loads, so set before any command
+# imports it.  A user who wants them (debugging a codec) sets the variables; setdefault keeps theirs.
+QUIET_NATIVE_LOGS = {"OPENCV_FFMPEG_LOGLEVEL": "-8", "OPENCV_LOG_LEVEL": "ERROR"}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    for name, value in QUIET_NATIVE_LOGS.items():
+        os.environ.setdefault(name, value)
     args = build_parser().parse_args(argv)
     try:
         return int(args._run(args))

@@ -53,3 +53,10 @@ def write_atomic(path: Path, data: bytes) -> Path:
         why = f"{in_the_way} is a folder" if in_the_way is not None else reason(exc)
         raise OutputError(f"cannot write {path}: {why}") from None
     return path
+
+
+def remove_file(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot remove {path}: {reason(exc)}") from None

@@ -130,6 +130,7 @@ class ChunkResult:
     frames_done: int
     frames_total: int
     stats: BuildStats = field(default_factory=BuildStats)
+    frames_skipped: int = 0  # undecodable frames so far in this call (skipped and counted, not fatal)
 
     @property
     def done(self) -> bool:
@@ -167,6 +168,11 @@ class PerceptionSource(Protocol):
     @property
     def fingerprint(self) -> str: ...
 
+    @property
+    def frames_skipped(self) -> int:
+        """Frames that could not be decoded so far (they yield no perception)."""
+        ...
+
     def frames(self, start: int, stop: int) -> Iterator[FramePerception]:
         """Perception of frames ``start..stop-1``, in order (a frame may be missing)."""
         ...
@@ -203,6 +209,13 @@ def _prepare(
     fits = smooth_track(track.t, enu, window=config.smoothing_window)
     times = frame_times(n_frames, fps, float(track.t[0]), config.clock_offset_s)
     poses = poses_at(fits, times)
+    if n_frames and not poses.valid.any():
+        # Every frame would be dropped for want of a pose: say why now, not with an empty result.
+        raise SourceError(
+            f"{track.source}: no video frame falls within the GNSS log: the {n_frames} frames span "
+            f"{times[0] - track.t[0]:.1f}..{times[-1] - track.t[0]:.1f} s after its first fix, its fixes "
+            f"span 0..{track.t[-1] - track.t[0]:.1f} s (clock offset {config.clock_offset_s:g} s)"
+        )
     gv, gd = fits.evaluate(track.t)
     margin = 0.003  # degrees (≈ 300 m): ways just outside the track still match its ends
     bbox = (
@@ -357,7 +370,7 @@ def process_recording(
         checkpoint = Checkpoint(recording, run.drive_id, stop, n_frames, index + 1, state)
         if on_progress is not None:
             on_progress(Progress(stop, n_frames, "chunk"))
-        yield ChunkResult(index, tuple(bodies), checkpoint, stop, n_frames, stats)
+        yield ChunkResult(index, tuple(bodies), checkpoint, stop, n_frames, stats, source.frames_skipped)
         start, index = stop, index + 1
 
 

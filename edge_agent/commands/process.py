@@ -31,7 +31,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plain", action="store_true", help="plain [lon, lat, alt] arrays instead of delta-varint-e7")
     parser.add_argument("--chunk-seconds", type=float, default=60.0, help="video seconds per chunk (default 60)")
     parser.add_argument("--seed", type=int, help="seed the privacy randomness (reproducible tests only)")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace the upload bodies an earlier run left in --out"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress display")
+
+
+BODY_GLOB = "upload-*.*"  # what a run writes into --out (json or kml), and all it removes with --overwrite
+
+
+def _earlier_bodies(out: Path, overwrite: bool) -> list[Path]:
+    """Bodies of an earlier run in ``out``: mixed with this run's, they would be uploaded as one drive."""
+    from edge_agent.errors import OutputError
+
+    if not out.is_dir():
+        return []
+    old = sorted(p for p in out.glob(BODY_GLOB) if p.suffix in (".json", ".kml") and p.is_file())
+    if old and not overwrite:
+        raise OutputError(
+            f"--out {out} already holds {len(old)} upload bodies ({old[0].name}...) of an earlier run: "
+            "remove them, choose another folder, or pass --overwrite"
+        )
+    return old
 
 
 def _finite(value: float, option: str, *, positive: bool = False) -> float:
@@ -46,7 +67,7 @@ def _finite(value: float, option: str, *, positive: bool = False) -> float:
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from edge_agent.output import check_folder, make_folder, write_atomic
+    from edge_agent.output import check_folder, make_folder, remove_file, write_atomic
     from edge_agent.processing import ProcessingConfig, RoadSource, process_recording
     from edge_agent.processing import Progress as Step
     from edge_agent.sources.camera_file import read_camera
@@ -55,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from edge_agent.uplink.kml import to_kml
 
     check_folder(args.out)  # before any work; the folder itself is made once the inputs have been read
+    earlier = _earlier_bodies(args.out, args.overwrite)
     fps = read_camera(args.camera).fps
     config = ProcessingConfig(
         vehicle_id=args.vehicle_id,
@@ -65,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     )
     source: RoadSource = OsmFile(args.osm) if args.osm is not None else OverpassEndpoint(args.overpass)
     written: list[Path] = []
-    lanes = 0
+    lanes = skipped = 0
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
         TimeRemainingColumn(), disable=args.quiet, transient=True, console=None,
@@ -79,11 +101,16 @@ def run(args: argparse.Namespace) -> int:
         # bad input fails here without leaving an empty --out behind.
         for chunk in process_recording(args.video, args.gps, args.camera, source, config, on_progress=progress):
             make_folder(args.out)
+            for path in earlier:  # once the inputs have been read: a bad input leaves them in place
+                remove_file(path)
+            earlier = []
             for k, body in enumerate(chunk.uploads):
                 data = to_kml(body) if args.format == "kml" else body.to_json_bytes()
                 written.append(write_atomic(args.out / f"upload-{chunk.index:03d}-{k:02d}.{args.format}", data))
                 lanes += len(body.lanes)
-    print(f"{len(written)} upload bodies with {lanes} lanes written to {args.out}")
+            skipped = chunk.frames_skipped
+    note = f" ({skipped} undecodable video frames skipped)" if skipped else ""
+    print(f"{len(written)} upload bodies with {lanes} lanes written to {args.out}{note}")
     if not written:
         print("edge-agent process: no lane was observed long enough to upload", file=sys.stderr)
     return 0

@@ -25,12 +25,14 @@ def configure_logging(level: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from edge_agent.daemon.config import load_config
+    from edge_agent.daemon.preflight import check_state_dir
     from edge_agent.daemon.processor import PipelineProcessor
     from edge_agent.daemon.runner import Daemon
 
     config = load_config(args.config)
     processor = PipelineProcessor(config)
     if args.check:
+        check_state_dir(config)
         print(f"{args.config}: configuration valid")
         return 0
     configure_logging(config.log_level)

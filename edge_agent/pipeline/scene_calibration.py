@@ -19,6 +19,10 @@ and height, and the focal length too when it is not given.
 4. The closed form spreads corner noise unevenly (it trusts the homography's first column most), so it
    only starts a least-squares refinement of the reprojection error over the angles, the height, the
    rectangle's position (and the focal length when unknown), ``scipy.optimize.least_squares``.
+5. The result is refused when it cannot be the camera: corners that no rectangle of the given size
+   reprojects onto (RMS beyond ``MAX_REPROJECTION_FRAC`` of the image diagonal: clicks are off by a few
+   pixels, a wrong ``--width`` by tens), or an estimated focal length outside ``HFOV_RANGE_DEG``.
+   Wrong sizes that the focal length can absorb are not detectable from four corners alone.
 """
 
 from __future__ import annotations
@@ -35,6 +39,8 @@ from edge_agent.errors import ConfigError
 from edge_agent.geo.camera import IMAGE_SIDE_RANGE_PX, CameraConfigError, CameraModel
 
 FloatArray = npt.NDArray[np.float64]
+MAX_REPROJECTION_FRAC = 0.005  # of the image diagonal: 12 px at 1920x1440
+HFOV_RANGE_DEG = (10.0, 170.0)  # as `calibrate vanishing --hfov`
 _BODY_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
@@ -173,4 +179,19 @@ def _refine(
     sol = least_squares(residual, np.asarray(start, dtype=np.float64), x_scale="jac")
     refined = build(sol.x)
     err = float(np.sqrt(np.mean(np.sum(residual(sol.x).reshape(-1, 2) ** 2, axis=1))))
+    limit = MAX_REPROJECTION_FRAC * math.hypot(camera.width, camera.height)
+    if err > limit:
+        raise ConfigError(
+            f"the corners do not fit a rectangle of that size on a flat road: the best camera reprojects "
+            f"them {err:.1f} px RMS away (limit {limit:.1f} px); check the rectangle's width and length "
+            "and that the corners are one rectangle's"
+        )
+    if refine_focal:
+        hfov = math.degrees(2.0 * math.atan2(camera.width / 2.0, refined.fx))
+        lo, hi = HFOV_RANGE_DEG
+        if not lo <= hfov <= hi:
+            raise ConfigError(
+                f"the corners give a focal length of {refined.fx:.0f} px, a horizontal field of view of "
+                f"{hfov:.1f} degrees (outside {lo:g}..{hi:g}); check the rectangle's width and length"
+            )
     return SceneCalibration(refined, err)

@@ -60,7 +60,9 @@ def load_lane_model(
     import onnxruntime as ort
 
     try:
-        session = ort.InferenceSession(str(path), providers=providers or ["CPUExecutionProvider"])
+        options = ort.SessionOptions()
+        options.log_severity_level = 3  # errors only: its warnings are not the user's to act on
+        session = ort.InferenceSession(str(path), options, providers=providers or ["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own error types for unreadable graphs
         raise ModelError(f"model {path}: not a usable ONNX model: {exc}") from exc
     model = LaneModel(path, card_file, card, session)

@@ -65,6 +65,10 @@ class VideoPerception:
     def fingerprint(self) -> str:
         return file_fingerprint(self._path)
 
+    @property
+    def frames_skipped(self) -> int:
+        return self._video.skipped
+
     def _open(self, start: int) -> None:
         warm = max(0, start - WARMUP_FRAMES)
         from edge_agent.pipeline.perception import Perception, PerceptionConfig

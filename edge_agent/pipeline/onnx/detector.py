@@ -56,7 +56,9 @@ class OnnxLaneDetector:
             len(o.shape) == 2 for o in session.get_outputs() if o.name == self._output_names["pred"]
         )
         self.batch_size = 1 if (fixed_batch and first == 1) or two_d_laneatt else batch_size
-        if fixed_batch and first != 1:
+        # An export with a fixed batch takes exactly that many images: a short last batch is padded.
+        self._fixed_batch = fixed_batch and first != 1
+        if self._fixed_batch:
             self.batch_size = int(first)
 
     def _pick_input(self) -> TensorInfo:
@@ -101,6 +103,9 @@ class OnnxLaneDetector:
         return out
 
     def _run(self, batch: list[npt.NDArray[np.uint8]]) -> list[list[ImageLane]]:
+        n = len(batch)
+        if self._fixed_batch and n < self.batch_size:
+            batch = batch + [batch[-1]] * (self.batch_size - n)  # the copies' lanes are not decoded
         tensor, geometry = preprocess(batch, self.card.input)
         keys = list(self._output_names)
         try:
@@ -110,7 +115,7 @@ class OnnxLaneDetector:
         arrays = {k: np.asarray(v, dtype=np.float64) for k, v in zip(keys, results, strict=True)}
         for key, arr in arrays.items():
             check_output_shape(self.card, key, list(arr.shape), self.where)
-        return [self._decode(arrays, i, geometry) for i in range(len(batch))]
+        return [self._decode(arrays, i, geometry) for i in range(n)]
 
     def _decode(self, arrays: dict[str, npt.NDArray[np.float64]], i: int, geometry: InputGeometry) -> list[ImageLane]:
         if self.card.family == "ufldv2":

@@ -82,6 +82,23 @@ def test_run_check_needs_a_road_map(tmp_path, capsys):
     assert "give osm_file or overpass_url" in capsys.readouterr().err
 
 
+def test_run_check_looks_at_the_state_dir(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(PipelineProcessor, "_make_osm_source", staticmethod(lambda config: "OSM"))
+    path = write_config(tmp_path, "http://127.0.0.1:9")
+    state = make_config(tmp_path).state_dir
+    assert main(["run", "--config", str(path), "--check"]) == 0 and not state.exists()  # nothing created
+    assert "configuration valid" in capsys.readouterr().out
+    state.parent.mkdir(parents=True, exist_ok=True)
+    state.write_text("")
+    assert main(["run", "--config", str(path), "--check"]) == 1
+    assert f"state_dir {state} exists and is not a folder" in capsys.readouterr().err
+    state.unlink()
+    state.mkdir()
+    (state / "state.sqlite").write_bytes(b"not a database at all, " * 100)
+    assert main(["run", "--config", str(path), "--check"]) == 1
+    assert "state.sqlite: not a usable state database" in capsys.readouterr().err
+
+
 def test_thin_route_keeps_spacing_and_the_end():
     pts = [(-83.0 + i * 1e-5, 42.0) for i in range(1000)]  # ~0.8 m apart, ~820 m in all
     thin = thin_route(pts, spacing_m=50)

@@ -208,6 +208,10 @@ class SyntheticPerception:
     def fingerprint(self) -> str:
         return f"synthetic:{self.drive.n_frames}:{self.drive.seed}"
 
+    @property
+    def frames_skipped(self) -> int:
+        return 0
+
     def frames(self, start: int, stop: int) -> Iterator[FramePerception]:
         self.calls.append((start, stop))
         for k in range(start, stop):

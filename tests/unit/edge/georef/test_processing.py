@@ -212,3 +212,41 @@ def test_process_numbers_must_be_finite(recording, tmp_path: Path, capsys, optio
     assert not (tmp_path / "out").exists()
     with pytest.raises(ConfigError, match="clock_offset_s"):
         ProcessingConfig(clock_offset_s=float(value))
+
+
+def test_a_video_outside_the_gnss_log_is_an_error(recording, synthetic_video, tmp_path: Path, capsys) -> None:
+    """A clock offset that puts every frame outside the fixes would give an empty, "successful" run."""
+    err = _one_line_error(_process_args(recording, tmp_path / "out", "--clock-offset=100000"), capsys)
+    assert "no video frame falls within the GNSS log" in err and "clock offset 100000 s" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_process_reports_the_frames_it_skipped(recording, tmp_path: Path, monkeypatch, capsys) -> None:
+    from edge_agent import processing
+    from edge_agent.cli import main
+
+    class Damaged(SyntheticPerception):
+        @property
+        def frames_skipped(self) -> int:
+            return 3
+
+    monkeypatch.setattr(processing, "video_perception", lambda *_args: Damaged(recording[0]))
+    assert main(_process_args(recording, tmp_path / "out")) == 0
+    assert "(3 undecodable video frames skipped)" in capsys.readouterr().out
+
+
+def test_bodies_of_an_earlier_run_are_not_mixed_in(recording, synthetic_video, tmp_path: Path, capsys) -> None:
+    from edge_agent.cli import main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = [out / "upload-000-00.json", out / "upload-007-01.kml"]
+    for p in stale:
+        p.write_text("{}")
+    (out / "notes.txt").write_text("mine")
+    err = _one_line_error(_process_args(recording, out), capsys)
+    assert "already holds 2 upload bodies (upload-000-00.json...)" in err and "--overwrite" in err
+    assert all(p.read_text() == "{}" for p in stale)
+    assert main(_process_args(recording, out, "--overwrite")) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "upload-000-00.json"]
+    assert json.loads((out / "upload-000-00.json").read_bytes())["lanes"]

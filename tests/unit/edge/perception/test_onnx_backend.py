@@ -243,6 +243,16 @@ def test_batches_are_split_and_runtime_shapes_checked():
         OnnxLaneDetector(_FakeSession((1, 192, 60)), card).detect([FRAME])
 
 
+def test_a_fixed_batch_export_gets_a_padded_last_batch(tmp_path: Path):
+    """onnxruntime refuses any other batch than the graph's own; five frames with batch 4 are 4 + 1 + 3 copies."""
+    model = const_model(tmp_path / "b4.onnx", [4, 3, 320, 800], {"pred": np.repeat(_clrnet_pred(), 4, axis=0)})
+    _write_card(tmp_path / "b4.lane.json", {"family": "clrnet"})
+    detector = load_lane_model(model).detector(batch_size=1)
+    assert detector.batch_size == 4
+    out = detector.detect([FRAME] * 5)
+    assert len(out) == 5 and all([round(ln.confidence, 2) for ln in lanes] == [0.95, 0.8] for lanes in out)
+
+
 def test_model_lanes_become_tracked_vehicle_frame_boundaries(tmp_path: Path):
     from edge_agent.pipeline.perception import Perception, PerceptionConfig
     from tests.unit.edge.perception.synthetic_road import SMALL_CAMERA as cam

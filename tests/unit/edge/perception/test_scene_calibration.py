@@ -74,3 +74,17 @@ def test_intrinsics_of_another_size_are_refused():
 def test_an_impossible_image_size_is_refused_before_the_estimate(size):
     with pytest.raises(ConfigError, match=f"image size {size[0]}x{size[1]} is outside 16..16384 px"):
         estimate_camera_from_scene(_trapezoid(THESIS), 3.65, 4.0, size)
+
+
+@pytest.mark.parametrize(
+    ("width", "length", "intrinsics", "message"),
+    [
+        (3.0, 6.0, THESIS, r"reprojects them 2\d\.\d px RMS away \(limit 12\.0 px\)"),
+        (100.0, 4.0, None, "px RMS away"),
+        (3.65, 40.0, None, r"horizontal field of view of \d+\.\d degrees \(outside 10\.\.170\)"),
+    ],
+)
+def test_corners_that_cannot_be_the_rectangle_are_refused(width, length, intrinsics, message):
+    """A wrong size gives a camera far off the corners, or a lens no car has: an error, not a file."""
+    with pytest.raises(ConfigError, match=message):
+        estimate_camera_from_scene(_trapezoid(THESIS), width, length, (1920, 1440), intrinsics=intrinsics)

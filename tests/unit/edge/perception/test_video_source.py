@@ -49,6 +49,21 @@ def test_a_corrupt_frame_is_skipped_and_counted(tmp_path: Path):
     assert indices == [i for i in range(20) if i != 10]  # later frames keep their own index and time
 
 
+def test_processing_counts_the_frames_it_could_not_decode(tmp_path: Path):
+    """The count reaches `process` (its summary line) through the perception source."""
+    from edge_agent.sources.perceived_video import VideoPerception
+
+    path = _write(tmp_path / "m.avi", "MJPG")
+    data = bytearray(path.read_bytes())
+    for k in _jpeg_starts(bytes(data))[8:10]:
+        data[k + 150 : k + 250] = bytes(100)
+    path.write_bytes(bytes(data))
+    cam = CameraModel(160, 120, 100.0, 100.0, 80.0, 60.0, 1.35, 2.0)
+    source = VideoPerception(path, cam)
+    seen = [fp.frame_index for fp in source.frames(0, 20)]
+    assert source.frames_skipped == 2 and 8 not in seen and 9 not in seen and seen[-1] == 19
+
+
 def test_truncated_files_are_errors_naming_the_file(tmp_path: Path):
     mp4 = _write(tmp_path / "t.mp4", "mp4v")
     mp4.write_bytes(mp4.read_bytes()[: mp4.stat().st_size // 2])
@@ -148,3 +163,22 @@ def test_reading_the_luma_plane_prints_no_opencv_warning(tmp_path: Path, capfd: 
     source = VideoSource(_textured(tmp_path / "q.mp4", "mp4v"))
     assert len(list(source.frames(luma=True))) == 6 and source.luma_levels == (16, 235)
     assert "unsupported picture format" not in capfd.readouterr().err
+
+
+def test_a_truncated_video_gives_one_line_on_stderr(tmp_path: Path):
+    """FFmpeg's own complaint ("moov atom not found") would come before the command's error."""
+    import json
+    import subprocess
+    import sys
+
+    mp4 = _write(tmp_path / "t.mp4", "mp4v")
+    mp4.write_bytes(mp4.read_bytes()[: mp4.stat().st_size // 2])
+    camera = tmp_path / "camera.json"
+    camera.write_text(json.dumps(CameraModel(160, 120, 100.0, 100.0, 80.0, 60.0, 1.35, 2.0).to_dict()))
+    args = ["process", "--video", str(mp4), "--gps", "g.csv", "--camera", str(camera), "--osm", "m.osm",
+            "--out", str(tmp_path / "out"), "--quiet"]  # fmt: skip
+    env = {k: v for k, v in __import__("os").environ.items() if not k.startswith("OPENCV_")}
+    done = subprocess.run([sys.executable, "-m", "edge_agent", *args], capture_output=True, text=True, env=env)
+    assert done.returncode == 1
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"edge-agent process: video {mp4}: cannot be opened"), lines
