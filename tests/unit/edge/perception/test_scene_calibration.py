@@ -88,3 +88,68 @@ def test_corners_that_cannot_be_the_rectangle_are_refused(width, length, intrins
     """A wrong size gives a camera far off the corners, or a lens no car has: an error, not a file."""
     with pytest.raises(ConfigError, match=message):
         estimate_camera_from_scene(_trapezoid(THESIS), width, length, (1920, 1440), intrinsics=intrinsics)
+
+
+def _dash_quad(grey: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The four pixel corners of the painted dash nearest ``near`` (sub-pixel: contour of an 8x upsample)."""
+    import cv2
+
+    level = 158  # half-way between the renderer's asphalt (100) and paint (215)
+    n, labels, stats, centres = cv2.connectedComponentsWithStats((grey > level).astype(np.uint8))
+    dash = min(range(1, n), key=lambda i: np.inf if stats[i, 4] < 50 else np.hypot(*(centres[i] - near)))
+    ys, xs = np.nonzero(labels == dash)
+    x0, y0 = xs.min() - 3, ys.min() - 3
+    patch = grey[y0 : ys.max() + 4, x0 : xs.max() + 4].astype(np.float32)
+    k = 8
+    big = cv2.resize(patch, None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
+    contour = max(cv2.findContours((big > level).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0],
+                  key=cv2.contourArea)  # fmt: skip
+    quad = cv2.approxPolyDP(contour, 0.01 * cv2.arcLength(contour, True), True).reshape(-1, 2)
+    assert len(quad) == 4
+    return (quad + 0.5) / k - 0.5 + [x0, y0]
+
+
+def _inner_corners(quad: np.ndarray, left: bool) -> np.ndarray:
+    """Near and far corner of the dash's edge that faces the host lane."""
+    by_row = quad[np.argsort(-quad[:, 1])]
+    return np.array(
+        [end[np.argmax(end[:, 0])] if left else end[np.argmin(end[:, 0])] for end in (by_row[:2], by_row[2:])]
+    )
+
+
+@pytest.mark.parametrize(
+    "cam",
+    [
+        THESIS.with_changes(pitch_deg=3.0, yaw_deg=0.5, roll_deg=0.5),
+        THESIS.with_changes(pitch_deg=1.0, yaw_deg=-1.0, roll_deg=-0.3, height_m=1.5),
+    ],
+)
+def test_calibrate_scene_from_corners_found_in_a_rendered_frame(cam, tmp_path):
+    """The whole workflow from pixels: a frame rendered through the shared camera model, the corners of
+    the host lane's 4 m dashes (inner edges 3.65 m apart) found in it, `calibrate scene --image`.
+    The recovered camera is held to the tolerances stated for 0.5 px of corner noise."""
+    import json
+
+    import cv2
+
+    from edge_agent.cli import main
+    from tests.unit.edge.perception.synthetic_road import Marking, Road, render
+
+    lines = tuple(Marking(c, dashed=True, dash=(4.0, 8.0)) for c in (1.9, -1.9))  # 0.15 m paint
+    image = render(cam, Road(lines, phase=4.0, seed=1))  # dashes at 8-12 m on both lines
+    frame = tmp_path / "frame.png"
+    cv2.imwrite(str(frame), image)
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    guess = THESIS  # where a user would look: the nominal camera's view of the dashes
+    corners = [
+        _inner_corners(_dash_quad(grey, guess.vehicle_to_image(np.array([[10.0, y]]))[0]), left=y > 0)
+        for y in (1.9, -1.9)
+    ]
+    text = " ".join(f"{u:.2f},{v:.2f}" for u, v in np.vstack(corners))
+    out = tmp_path / "camera.json"
+    assert main(["calibrate", "scene", "--corners", text, "--image", str(frame), "--out", str(out)]) == 0
+    got = CameraModel.from_dict(json.loads(out.read_text()))
+    for name in ("pitch_deg", "yaw_deg", "roll_deg"):
+        assert getattr(got, name) == pytest.approx(getattr(cam, name), abs=0.25), name
+    assert got.height_m == pytest.approx(cam.height_m, rel=0.04)
+    assert got.fx == pytest.approx(cam.fx, rel=0.03)
