@@ -6,6 +6,7 @@ through :class:`PipelineProcessor` (docs/edge-processing.md describes the API it
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ from edge_agent.uplink.wire import LaneUpload
 
 ProgressFn = Callable[[int, int, str], None]  # (units done, units total, stage) — frames, for the pipeline
 ROUTE_SPACING_M = 50.0
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -117,7 +120,12 @@ class PipelineProcessor:
             resume=checkpoint,
             on_progress=progress,
         )
+        skipped = 0
         for result in chunks:
+            if result.frames_skipped > skipped:  # undecodable frames are skipped, not fatal: say so once per chunk
+                log.warning("%s: %d undecodable video frames skipped so far", recording.recording_id,
+                            result.frames_skipped)  # fmt: skip
+                skipped = result.frames_skipped
             yield Chunk(
                 uploads=tuple(result.uploads),
                 checkpoint=result.checkpoint.to_dict(),

@@ -28,7 +28,10 @@ def _fake_process_recording(calls):
             if on_progress is not None:
                 on_progress(processing.Progress(i * 10, 30, "perception"))
             cp = processing.Checkpoint("fp", "drive-1", (i + 1) * 10, 30, i, {"k": i})
-            yield processing.ChunkResult(i, (make_upload("drive-1", i, 0),), cp, (i + 1) * 10, 30)
+            skipped = 2 if i >= 1 else 0  # two undecodable frames in the second chunk
+            yield processing.ChunkResult(
+                i, (make_upload("drive-1", i, 0),), cp, (i + 1) * 10, 30, frames_skipped=skipped
+            )
 
     return process_recording
 
@@ -60,6 +63,13 @@ def test_adapter_converts_chunks_progress_and_route(adapter):
     call = calls[0]
     assert (call["video"], call["gnss"], call["camera"], call["osm"]) == (rec.video, rec.gnss, rec.camera, "OSM")
     assert call["config"].vehicle_id == "veh-17" and call["config"].clock_offset_s == 0.25
+
+
+def test_adapter_logs_undecodable_frames_once(adapter, caplog):
+    proc, rec, _ = adapter
+    with caplog.at_level("WARNING", logger="edge_agent.daemon.processor"):
+        list(proc.process(rec, resume=None, on_progress=lambda *a: None))
+    assert [r.getMessage() for r in caplog.records] == ["rec: 2 undecodable video frames skipped so far"]
 
 
 def test_adapter_resumes_from_a_stored_checkpoint(adapter):
