@@ -38,7 +38,7 @@ from edge_agent.pipeline.parabola import (
     sequential_msac,
 )
 from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
-from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, spot_response
+from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, paired_lines, spot_response
 from edge_agent.pipeline.types import ParabolicBoundary
 
 
@@ -152,6 +152,7 @@ class ClassicalDetector:
         if self.config.markers.enabled and self._last_grey is not None:
             fits = self._marker_evidence(fits)
             fits = self._raised_markers(fits, known)
+            fits = paired_lines(fits, self.config.boundary_set, self.config.markers, self.row_sigma)
         return lane_grid_support(fits, self.config.boundary_set, self.row_sigma, [*known, *fits])
 
     def _reliable(self, fits: list[Fitted]) -> list[Fitted]:

@@ -31,6 +31,13 @@ streaks as strongly as to the dots, so the candidates never make a line of them.
    6, because one given line is tested rather than the best of a search over offsets and headings.
    Paint keeps its own evidence when that is more.
 
+5. **Pairs** (:func:`paired_lines`).  A line of markers one lane width (``points.lane_width_range``)
+   from another boundary of at least ``pair_partner`` confidence, and parallel to it within the lane
+   grid's ``grid_heading``, gets the lane grid's weight: two lines found independently a lane apart
+   corroborate each other as two confident boundaries corroborate a third (the lane grid itself
+   needs two anchors of 0.75, which a road marked only with dots never has).  A partner's own
+   confidence counts, not what a pair lent it, so support does not chain.
+
 Pure array code over the bird's-eye grid; the detector runs it only on full searches that leave a
 lane boundary missing, and step 4 on boundaries of sparse support.
 """
@@ -44,7 +51,7 @@ import numpy.typing as npt
 from scipy.ndimage import maximum_filter1d
 
 from edge_agent.pipeline.birdseye import GroundGrid
-from edge_agent.pipeline.boundary_set import Fitted
+from edge_agent.pipeline.boundary_set import BoundarySetConfig, Fitted, confidence
 from edge_agent.pipeline.fill_in import (
     FillInConfig,
     Response,
@@ -79,6 +86,7 @@ class MarkerConfig:
     min_extent_m: float = 10.0
     confirm_significance: float = 5.0  # along a boundary already fitted: one line tested, not a search
     sparse_below: float = 0.5  # a fitted boundary covering less of its length may be a row of markers
+    pair_partner: float = 0.5  # confidence of a boundary a lane away that corroborates a line of markers
     points: FillInConfig = field(default_factory=lambda: FillInConfig(point_z=2.0, min_rows=6))
 
     def confidence_cap(self, significance: float) -> float:
@@ -210,3 +218,30 @@ def markers_along(grid: GroundGrid, response: Response, line: Fitted, config: Ma
     if x.size == 0 or not _enough_markers(x, config):
         return None
     return _bridged(x, config.max_gap_m)
+
+
+def paired_lines(
+    fits: list[Fitted], bs: BoundarySetConfig, config: MarkerConfig, sigma: FloatArray | None = None
+) -> list[Fitted]:
+    """Lines of markers a lane from another boundary, with the lane grid's weight (step 5)."""
+    # The marker search's lines: capped below 1 and marked (the sensitive pass caps but does not mark,
+    # markers_along marks but does not cap).
+    lines = [i for i, f in enumerate(fits) if f.cap < 1.0 and f.marked is not None]
+    if not lines or bs.grid_weight <= 0.0:
+        return fits
+    partners = [f for f in fits if confidence(f, bs, sigma) >= config.pair_partner]
+    lo, hi = config.points.lane_width_range
+    out = list(fits)
+    for i in lines:
+        line = fits[i]
+        x = 0.5 * (line.x_min + line.x_max)
+        a, b, c = line.params
+        for other in partners:
+            if other is line:
+                continue
+            pa, pb, pc = other.params
+            apart = abs((a - pa) * x * x + (b - pb) * x + (c - pc))
+            if lo <= apart <= hi and abs(2.0 * x * (a - pa) + (b - pb)) <= bs.grid_heading:
+                out[i] = replace(line, grid=bs.grid_weight)
+                break
+    return out

@@ -11,7 +11,7 @@ import numpy as np
 
 import edge_agent.pipeline.detect_classical as detect_classical
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
-from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, spot_response
+from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, paired_lines, spot_response
 from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
 from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, Marking, Road, four_lines, render
 
@@ -85,7 +85,7 @@ def _label_lines(camera, label) -> list[tuple[float, float]]:
     return out
 
 
-def test_the_dots_of_a_real_concrete_highway_are_found(data_dir):
+def test_the_dots_of_a_real_concrete_highway_are_found(data_dir, monkeypatch):
     camera, image, label = _frame_4(data_dir)
     host = [line for line in _label_lines(camera, label) if abs(line[0]) < 2.5]
     assert len(host) == 2
@@ -96,7 +96,13 @@ def test_the_dots_of_a_real_concrete_highway_are_found(data_dir):
     for line in host:
         near = [b for b in found if _on(b, line)]
         assert len(near) == 1
-        assert 0.5 <= near[0].confidence < 0.75  # alone, below the threshold
+        assert near[0].confidence >= 0.75  # the two lines, a lane apart, corroborate each other
+    monkeypatch.setattr(detect_classical, "paired_lines", lambda fits, *args: fits)
+    alone = _detect_with(camera, image, markers=True)
+    for line in host:
+        near = [b for b in alone if _on(b, line)]
+        assert len(near) == 1
+        assert 0.5 <= near[0].confidence < 0.75  # each alone stays below the threshold
 
 
 def _on(b, line) -> bool:
@@ -160,3 +166,26 @@ def test_paint_only_roads_are_left_as_they_were(monkeypatch):
     small = SIM_CAMERA.scaled(0.5)
     ClassicalDetector(small).detect(render(small, Road(four_lines(), noise=5.0)), np.random.default_rng(0))
     assert calls == []  # every boundary found: the search does not run
+
+
+def test_a_line_of_markers_a_lane_from_another_boundary_is_corroborated():
+    from edge_agent.pipeline.boundary_set import BoundarySetConfig, Fitted, confidence
+    from edge_agent.pipeline.parabola import PointSet
+
+    bs, cfg = BoundarySetConfig(), MarkerConfig()
+
+    def line(c: float, heading: float = 0.0, cap: float = 0.7, marked: float | None = 12.0) -> Fitted:
+        xs = np.arange(8.0, 24.0, 2.0 if marked is not None else 0.25)  # dots, or continuous paint
+        support = PointSet.from_xy(np.column_stack([xs, c + heading * xs]))
+        return Fitted(np.array([0.0, heading, c]), support, cap=cap, marked=marked)
+
+    dots, partner = line(1.8), line(-1.85)
+    assert confidence(dots, bs) < 0.75
+    out = paired_lines([dots, partner], bs, cfg)
+    assert all(f.grid == bs.grid_weight for f in out)  # each lends the other the lane grid's weight
+    assert confidence(out[0], bs) >= 0.75
+    for other in (line(0.3), line(-1.85, heading=0.08), line(-7.5), line(-1.85, cap=0.2)):
+        assert paired_lines([dots, other], bs, cfg)[0].grid == 0.0  # not a lane, not parallel, too weak
+    paint = line(-1.85, cap=1.0, marked=None)  # a painted boundary corroborates, but is not itself judged
+    assert confidence(paint, bs) >= cfg.pair_partner
+    assert [f.grid for f in paired_lines([dots, paint], bs, cfg)] == [bs.grid_weight, 0.0]

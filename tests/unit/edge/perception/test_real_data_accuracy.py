@@ -134,8 +134,8 @@ def test_tusimple_frames(data_dir):
         per_frame = " ".join(f"{f.accuracy:.2f}" for f in r.frames)
         print(f"TuSimple (6 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}", per_frame)
     strict, loose = scores[0.75], scores[0.5]
-    assert strict.accuracy >= 0.61 and strict.fp <= 0.05  # 0.632: frame 0's host row of Botts' dots counts
-    assert loose.accuracy >= 0.77 and loose.fn <= 0.27  # 0.788: the raised-marker lines of frame 4 count
+    assert strict.accuracy >= 0.69 and strict.fp <= 0.05  # 0.716: frame 4's pair of dot lines counts
+    assert loose.accuracy >= 0.82 and loose.fn <= 0.23  # 0.844: and its third line of dots
     assert scores[0.0].accuracy >= 0.83  # every detection kept: the ceiling of any confidence (0.854 today)
 
 
