@@ -14,16 +14,14 @@ from pathlib import Path
 
 from edge_agent.daemon.config import DaemonConfig
 from edge_agent.errors import ConfigError
+from edge_agent.output import check_folder
 
 
 def check_state_dir(config: DaemonConfig) -> None:
-    """ConfigError naming ``state_dir`` when the daemon could not keep its state there."""
+    """An error naming ``state_dir`` when the daemon could not keep its state there."""
     path = config.state_dir
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"state_dir {path} exists and is not a folder")
-    nearest = path if path.exists() else next((p for p in path.parents if p.exists()), None)
-    if nearest is None or not nearest.is_dir():
-        raise ConfigError(f"state_dir {path}: {nearest} is not a folder")
+    check_folder(path, "state_dir")  # a file, or a path under one (OutputError)
+    nearest = next(p for p in (path, *path.parents) if p.exists())
     if not os.access(nearest, os.W_OK | os.X_OK):
         raise ConfigError(f"state_dir {path}: {nearest} is not writable by this user")
     for db in (config.state_db, config.mapcache_db):

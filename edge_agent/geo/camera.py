@@ -34,6 +34,9 @@ IMAGE_SIDE_RANGE_PX = (16, 16384)  # width and height a camera (and calibrate sc
 # A focal length of more than this many image sides is a field of view under 2·atan(1/100) ≈ 1.15°:
 # no road camera has one (a long telephoto is ~10°), and past it projections overflow (fx 1e308).
 MAX_FOCAL_PER_SIDE = 50.0
+# A field of view outside this is no lens a road camera has (an assumed one, or one estimated from a
+# scene): the focal length would put the road outside the frame, or divide by zero at 0° and 180°.
+HFOV_RANGE_DEG = (10.0, 170.0)
 
 
 class CameraConfigError(ConfigError, ValueError):

@@ -77,6 +77,10 @@ class Fitted:
     def lateral(self, x: FloatArray) -> FloatArray:
         return np.asarray((self.params[0] * x + self.params[1]) * x + self.params[2])
 
+    def heading(self, x: float) -> float:
+        """dy/dx at ``x`` (rad, for the small angles of a lane)."""
+        return float(2.0 * self.params[0] * x + self.params[1])
+
     def rms(self, params: FloatArray | None = None) -> float:
         p = self.params if params is None else params
         r = self.support.y - ((p[0] * self.support.x + p[1]) * self.support.x + p[2])

@@ -235,13 +235,12 @@ def paired_lines(
     for i in lines:
         line = fits[i]
         x = 0.5 * (line.x_min + line.x_max)
-        a, b, c = line.params
+        at = np.array(x)
         for other in partners:
             if other is line:
                 continue
-            pa, pb, pc = other.params
-            apart = abs((a - pa) * x * x + (b - pb) * x + (c - pc))
-            if lo <= apart <= hi and abs(2.0 * x * (a - pa) + (b - pb)) <= bs.grid_heading:
+            apart = abs(float(line.lateral(at) - other.lateral(at)))
+            if lo <= apart <= hi and abs(line.heading(x) - other.heading(x)) <= bs.grid_heading:
                 out[i] = replace(line, grid=bs.grid_weight)
                 break
     return out

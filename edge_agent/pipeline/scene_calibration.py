@@ -36,11 +36,10 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from edge_agent.errors import ConfigError
-from edge_agent.geo.camera import IMAGE_SIDE_RANGE_PX, CameraConfigError, CameraModel
+from edge_agent.geo.camera import HFOV_RANGE_DEG, IMAGE_SIDE_RANGE_PX, CameraConfigError, CameraModel
 
 FloatArray = npt.NDArray[np.float64]
 MAX_REPROJECTION_FRAC = 0.005  # of the image diagonal: 12 px at 1920x1440
-HFOV_RANGE_DEG = (10.0, 170.0)  # as `calibrate vanishing --hfov`
 _BODY_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from edge_agent.errors import ConfigError
-from edge_agent.geo.camera import CameraModel
+from edge_agent.geo.camera import HFOV_RANGE_DEG, CameraModel
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.types import ParabolicBoundary
 
@@ -45,9 +45,6 @@ class VanishingCalibration:
     lane_width_m: float | None  # measured with the final camera
 
 
-# An assumed field of view outside this is no lens a road camera has: the focal length would put the
-# road outside the frame (or divide by zero at 0° and 180°).
-HFOV_RANGE_DEG = (10.0, 170.0)
 # Lane widths of real roads (narrow urban lanes to wide motorway lanes), as the scenario allows.
 LANE_WIDTH_RANGE_M = (2.0, 6.0)
 
