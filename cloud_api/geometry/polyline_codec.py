@@ -80,6 +80,10 @@ def _zigzag_values(arr: npt.NDArray[np.uint8], ends: npt.NDArray[np.intp]) -> np
     # The tenth byte holds only bit 63; more would overflow 64 bits and wrap to a plausible value.
     if (arr[ends[lengths == 10]] > 1).any():
         raise PolylineDecodeError("varint overflows 64 bits")
+    # One value, one encoding: a zero last byte after others only pads the value (0x80 0x00 is 0), and
+    # would let two byte strings that differ stand for the same line.
+    if (arr[ends[lengths > 1]] == 0).any():
+        raise PolylineDecodeError("varint padded with a zero last byte (not the shortest encoding)")
     # Vectorised LEB128: each byte contributes its 7 low bits shifted by 7 x (its index in its varint).
     # The groups of one varint occupy disjoint bits, so a segmented sum is the same as an OR.
     shift = (np.arange(len(arr)) - np.repeat(starts, lengths)).astype(np.uint64) * np.uint64(7)

@@ -64,6 +64,8 @@ def test_decode_many_refuses_what_decode_refuses():
         "overflows 64 bits": b64(b"\x80" * 9 + b"\x06" + b"\x00\x00"),
         # Deltas of 2^62 sum to a multiple of 2^64 after four vertices: back to where they started.
         "delta beyond": b64(b"\x80" * 8 + b"\x80\x01" + b"\x00\x00"),
+        # 0x81 0x00 is 1 in two bytes: the same line as 0x01, in other bytes.
+        "padded with a zero last byte": b64(raw[:-1] + bytes([raw[-1] | 0x80]) + b"\x00"),
         "Discontinuous padding": good[:4] + "=" + good[4:],
         "exceed the cap": encode(_line(np.random.default_rng(2), 12)),
     }
