@@ -23,6 +23,19 @@ class ModelError(EdgeError):
     """An ONNX model whose card or outputs do not match."""
 
 
+def os_reason(exc: OSError) -> str:
+    """What went wrong with a file, in the system's words ("No space left on device")."""
+    return exc.strerror or str(exc)
+
+
+def check_range(value: float, what: str, bounds: tuple[float, float], unit: str) -> float:
+    """``value``, or ConfigError saying ``what`` and its range (NaN is outside every range)."""
+    lo, hi = bounds
+    if not lo <= value <= hi:
+        raise ConfigError(f"{what} {value:g} is outside {lo:g}..{hi:g} {unit}")
+    return value
+
+
 class UplinkError(EdgeError):
     """A failed exchange with the cloud; ``retryable`` tells the sender whether to try again."""
 

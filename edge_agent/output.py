@@ -10,11 +10,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from edge_agent.errors import OutputError
-
-
-def reason(exc: OSError) -> str:
-    return exc.strerror or str(exc)
+from edge_agent.errors import OutputError, os_reason
 
 
 def check_folder(path: Path, option: str = "--out") -> None:
@@ -30,7 +26,7 @@ def make_folder(path: Path, option: str = "--out") -> None:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"{option} {path}: cannot create the folder: {reason(exc)}") from None
+        raise OutputError(f"{option} {path}: cannot create the folder: {os_reason(exc)}") from None
 
 
 def part_path(path: Path) -> Path:
@@ -50,7 +46,7 @@ def write_atomic(path: Path, data: bytes) -> Path:
         if in_the_way != tmp:
             with contextlib.suppress(OSError):
                 tmp.unlink(missing_ok=True)
-        why = f"{in_the_way} is a folder" if in_the_way is not None else reason(exc)
+        why = f"{in_the_way} is a folder" if in_the_way is not None else os_reason(exc)
         raise OutputError(f"cannot write {path}: {why}") from None
     return path
 
@@ -59,4 +55,4 @@ def remove_file(path: Path) -> None:
     try:
         path.unlink(missing_ok=True)
     except OSError as exc:
-        raise OutputError(f"cannot remove {path}: {reason(exc)}") from None
+        raise OutputError(f"cannot remove {path}: {os_reason(exc)}") from None

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from edge_agent.errors import ConfigError, SourceError
+from edge_agent.errors import SourceError
 
 
 def read_image(path: str | Path) -> npt.NDArray[np.uint8]:
@@ -27,21 +27,13 @@ def read_image(path: str | Path) -> npt.NDArray[np.uint8]:
     return np.asarray(image, dtype=np.uint8)
 
 
-def check_range(value: float, option: str, bounds: tuple[float, float], unit: str) -> float:
-    """``value`` of a command-line option, or ConfigError saying the range (NaN is outside every range)."""
-    lo, hi = bounds
-    if not lo <= value <= hi:
-        raise ConfigError(f"{option} {value:g} is outside {lo:g}..{hi:g} {unit}")
-    return value
-
-
 def write_json(path: str | Path, data: Any) -> None:
-    from edge_agent.errors import OutputError
-    from edge_agent.output import reason, write_atomic
+    from edge_agent.errors import OutputError, os_reason
+    from edge_agent.output import write_atomic
 
     p = Path(path)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"cannot write {p}: {reason(exc)}") from None
+        raise OutputError(f"cannot write {p}: {os_reason(exc)}") from None
     write_atomic(p, (json.dumps(data, indent=2) + "\n").encode("utf-8"))

@@ -161,8 +161,8 @@ def _chessboard(args: argparse.Namespace) -> int:
 
 
 def _vanishing(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import check_range, read_image, write_json
-    from edge_agent.errors import ConfigError
+    from edge_agent.commands._perception_io import read_image, write_json
+    from edge_agent.errors import ConfigError, check_range
     from edge_agent.geo.camera import HFOV_RANGE_DEG
     from edge_agent.pipeline.vanishing import LANE_WIDTH_RANGE_M, VanishingOptions, estimate_from_frames, guess_camera
     from edge_agent.sources.camera_file import read_camera

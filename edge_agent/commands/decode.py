@@ -20,7 +20,7 @@ def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from edge_agent.codec.polyline import PolylineDecodeError
-    from edge_agent.errors import SourceError
+    from edge_agent.errors import SourceError, os_reason
     from edge_agent.uplink.kml import from_kml, plain_coordinates
     from edge_agent.uplink.wire import LaneUpload
 
@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
+        raise SourceError(f"{path}: {os_reason(exc)}") from None
     if raw[:2] == b"\x1f\x8b":
         try:
             raw = gzip.decompress(raw)

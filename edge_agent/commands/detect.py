@@ -147,8 +147,8 @@ def _detect_onnx(args: argparse.Namespace, images: dict[str, Any]) -> dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import check_range, read_image
-    from edge_agent.errors import ConfigError
+    from edge_agent.commands._perception_io import read_image
+    from edge_agent.errors import ConfigError, check_range
     from edge_agent.geo.camera import HFOV_RANGE_DEG
 
     check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")

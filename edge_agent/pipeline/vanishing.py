@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from edge_agent.errors import ConfigError
+from edge_agent.errors import ConfigError, check_range
 from edge_agent.geo.camera import HFOV_RANGE_DEG, CameraModel
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.types import ParabolicBoundary
@@ -51,9 +51,7 @@ LANE_WIDTH_RANGE_M = (2.0, 6.0)
 
 def guess_camera(width: int, height: int, hfov_deg: float = 60.0, height_m: float = 1.5) -> CameraModel:
     """The assumption without any calibration: square pixels, centred principal point, level camera."""
-    lo, hi = HFOV_RANGE_DEG
-    if not lo <= hfov_deg <= hi:
-        raise ConfigError(f"a horizontal field of view of {hfov_deg:g} degrees is outside {lo:g}..{hi:g}")
+    check_range(hfov_deg, "horizontal field of view", HFOV_RANGE_DEG, "degrees")
     f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
     return CameraModel(width, height, f, f, width / 2.0, height / 2.0, height_m, 0.0)
 
@@ -198,9 +196,8 @@ class VanishingOptions:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        lo, hi = LANE_WIDTH_RANGE_M
-        if self.lane_width_m is not None and not lo <= self.lane_width_m <= hi:
-            raise ConfigError(f"a lane width of {self.lane_width_m:g} m is outside {lo:g}..{hi:g} m")
+        if self.lane_width_m is not None:
+            check_range(self.lane_width_m, "lane width", LANE_WIDTH_RANGE_M, "m")
 
 
 def estimate_from_frames(

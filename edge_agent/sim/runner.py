@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from edge_agent.errors import OutputError
-from edge_agent.output import make_folder, reason, write_atomic
+from edge_agent.errors import OutputError, os_reason
+from edge_agent.output import make_folder, write_atomic
 from edge_agent.sim.dataroot import resolve_source
 from edge_agent.sim.fleet import Fleet, SimDrive, build_fleet
 from edge_agent.sim.gnss_files import write_csv, write_gpx
@@ -150,7 +150,7 @@ def simulate(
     except OSError as exc:
         # Any file of the layout may be the one that fails (a full disk, a read-only mount).
         where = exc.filename if exc.filename is not None else out
-        raise OutputError(f"cannot write {where}: {reason(exc)}") from None
+        raise OutputError(f"cannot write {where}: {os_reason(exc)}") from None
     return fleet
 
 

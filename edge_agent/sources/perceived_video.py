@@ -11,7 +11,7 @@ import hashlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from edge_agent.errors import ConfigError, SourceError
+from edge_agent.errors import ConfigError, SourceError, os_reason
 from edge_agent.geo.camera import CameraModel
 from edge_agent.pipeline.types import FramePerception
 
@@ -23,7 +23,7 @@ def file_fingerprint(*paths: Path) -> str:
         try:
             st = p.stat()
         except OSError as exc:
-            raise SourceError(f"{p}: {exc.strerror or exc}") from None
+            raise SourceError(f"{p}: {os_reason(exc)}") from None
         parts.append(f"{p.resolve()}:{st.st_size}:{st.st_mtime_ns}")
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:32]
 

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from edge_agent.errors import EdgeError
+from edge_agent.errors import EdgeError, os_reason
 
 ErrorClass = type[EdgeError]
 
@@ -24,7 +24,7 @@ def read_text(path: Path, where: str, error: ErrorClass) -> str:
     except UnicodeDecodeError as exc:
         raise error(f"{where}: byte offset {exc.start}: not UTF-8 text") from None
     except OSError as exc:
-        raise error(f"{where}: cannot read it: {exc.strerror or exc}") from None
+        raise error(f"{where}: cannot read it: {os_reason(exc)}") from None
 
 
 def _one_line(exc: BaseException) -> str:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from edge_agent.errors import SourceError
+from edge_agent.errors import SourceError, os_reason
 from edge_agent.pipeline.gnss_track import GnssTrack
 from edge_agent.sources.gnss.csv_log import read_csv
 from edge_agent.sources.gnss.gopro import read_gopro_mp4, read_gpmf_raw
@@ -58,7 +58,7 @@ def detect_format(path: Path) -> str:
         with path.open("rb") as f:
             head = f.read(512)
     except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
+        raise SourceError(f"{path}: {os_reason(exc)}") from None
     if not head:
         raise SourceError(f"{path}: the file is empty")
     kind = _sniff(head) or _BY_EXTENSION.get(path.suffix.lower())

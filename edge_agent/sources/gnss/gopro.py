@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from edge_agent.errors import SourceError
+from edge_agent.errors import SourceError, os_reason
 from edge_agent.pipeline.gnss_track import FIX_UNKNOWN, GnssTrack
 from edge_agent.sources.gnss.gpmf import GpmfError, GpsBlock, gps_blocks, parse_klv
 from edge_agent.sources.gnss.mp4 import find_track
@@ -97,7 +97,7 @@ def read_gpmf_raw(path: Path) -> GnssTrack:
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
+        raise SourceError(f"{path}: {os_reason(exc)}") from None
     per_payload: list[list[GpsBlock]] = []
     try:
         devcs = parse_klv(data)

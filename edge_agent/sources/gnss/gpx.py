@@ -16,7 +16,7 @@ from typing import Any
 import defusedxml
 import defusedxml.sax
 
-from edge_agent.errors import SourceError
+from edge_agent.errors import SourceError, os_reason
 from edge_agent.pipeline.gnss_track import FIX_NONE, FIX_UNKNOWN, GnssTrack
 
 _FIX = {"none": FIX_NONE, "2d": 2, "3d": 3, "dgps": 3, "pps": 3}
@@ -117,7 +117,7 @@ def read_gpx(path: Path) -> GnssTrack:
     except defusedxml.DefusedXmlException as exc:
         raise SourceError(f"{path}: refused: {exc}") from None
     except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
+        raise SourceError(f"{path}: {os_reason(exc)}") from None
     if not handler.rows:
         raise SourceError(f"{path}: no <trkpt> with a position and a time")
     return GnssTrack.from_rows(handler.rows, source=f"gpx:{path}")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from edge_agent.errors import SourceError
+from edge_agent.errors import SourceError, os_reason
 
 
 @dataclass(frozen=True)
@@ -181,5 +181,5 @@ def find_track(path: Path, codec: bytes) -> tuple[TrackSamples, list[bytes]] | N
                     payloads = [r.read(o, s) for o, s in zip(track.offsets, track.sizes, strict=True)]
                     return track, payloads
     except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
+        raise SourceError(f"{path}: {os_reason(exc)}") from None
     return None

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from datetime import UTC, date, datetime
 from pathlib import Path
 
-from edge_agent.errors import SourceError
+from edge_agent.errors import SourceError, os_reason
 from edge_agent.pipeline.gnss_track import FIX_NONE, FIX_UNKNOWN, GnssTrack
 
 _KNOTS = 1852.0 / 3600.0
@@ -157,7 +157,7 @@ def read_nmea(path: Path) -> GnssTrack:
     except UnicodeDecodeError as exc:
         raise SourceError(f"{path}: byte offset {exc.start}: not ASCII text, so not NMEA 0183") from None
     except OSError as exc:
-        raise SourceError(f"{path}: {exc.strerror or exc}") from None
+        raise SourceError(f"{path}: {os_reason(exc)}") from None
     epochs = _parse_lines(path, text)
     if not epochs:
         raise SourceError(f"{path}: no RMC or GGA sentence")
