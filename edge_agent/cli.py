@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "process": ("edge_agent.commands.process", "process one recorded drive into upload bodies"),
     "decode": ("edge_agent.commands.decode", "print an upload body with plain [lon, lat, alt] polylines"),
     "detect": ("edge_agent.commands.detect", "lane detection only, on images"),
+    "score": ("edge_agent.commands.score", "lane detections against TuSimple or CULane labels (accuracy, F1)"),
     "calibrate": ("edge_agent.commands.calibrate", "camera calibration from a road scene or chessboard photos"),
     "run": ("edge_agent.commands.run", "the vehicle daemon: process while idle, upload, pull tile deltas"),
     "status": ("edge_agent.commands.status", "what the daemon has queued, sent, failed and processing"),

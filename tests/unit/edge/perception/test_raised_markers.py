@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +12,7 @@ import edge_agent.pipeline.detect_classical as detect_classical
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, paired_lines, spot_response
 from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
+from edge_agent.sources.lane_labels import read_tusimple_labels
 from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, Marking, Road, four_lines, render
 
 CAMERA = SIM_CAMERA.scaled(512 / 1920)  # 512x384: a dot is a few pixels, as in the TuSimple sample
@@ -59,10 +59,10 @@ def test_spot_response_is_strongest_on_dots():
 def _tusimple_frame(data_dir: Path, clip: str):
     """One frame of the TuSimple sample, with the camera estimated from all of them."""
     root = data_dir / "tusimple_512x288"
-    labels = [json.loads(line) for line in (root / "label_data_1280x720_original.json").read_text().splitlines()]
-    images = [cv2.imread(str(root / lab["raw_file"])) for lab in labels]
+    labels = read_tusimple_labels(root / "label_data_1280x720_original.json")
+    images = [cv2.imread(str(root / lab.raw_file)) for lab in labels]
     camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
-    k = next(i for i, lab in enumerate(labels) if f"/{clip}/" in lab["raw_file"])
+    k = next(i for i, lab in enumerate(labels) if f"/{clip}/" in lab.raw_file)
     return camera, images[k], labels[k]
 
 
@@ -74,8 +74,8 @@ def _frame_4(data_dir: Path):
 def _label_lines(camera, label) -> list[tuple[float, float]]:
     """Each labelled lane as y = c + b x in the vehicle frame (labels at 1280x720, the frame x0.4)."""
     out = []
-    for lane in label["lanes"]:
-        px = np.array([(x * 0.4, y * 0.4) for x, y in zip(lane, label["h_samples"], strict=True) if x >= 0])
+    for lane in label.lanes:
+        px = np.array([(x * 0.4, y * 0.4) for x, y in zip(lane, label.h_samples, strict=True) if x >= 0])
         if len(px) < 2:  # a lane labelled with no point at all
             continue
         ground = camera.image_to_vehicle(px)

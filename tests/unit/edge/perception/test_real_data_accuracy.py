@@ -15,7 +15,6 @@ way at 512x288.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -27,32 +26,36 @@ from edge_agent.pipeline import lane_metrics as m
 from edge_agent.pipeline.detect_classical import ClassicalDetector
 from edge_agent.pipeline.image_lanes import boundaries_to_image, scale_lanes
 from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
+from edge_agent.sources.lane_labels import TuSimpleLabel, read_culane_label, read_tusimple_labels
 
 pytestmark = pytest.mark.slow
 
 
-def _tusimple(data_dir: Path):
+def _tusimple(data_dir: Path) -> tuple[list[TuSimpleLabel], list[np.ndarray]]:
     root = data_dir / "tusimple_512x288"
-    labels = [json.loads(line) for line in (root / "label_data_1280x720_original.json").read_text().splitlines()]
-    images = [cv2.imread(str(root / lab["raw_file"])) for lab in labels]
+    labels = read_tusimple_labels(root / "label_data_1280x720_original.json")
+    images = [cv2.imread(str(root / lab.raw_file)) for lab in labels]
     return labels, images
 
 
-def _culane(data_dir: Path):
+def culane_unique_images(data_dir: Path) -> list[Path]:
     """The sample's frames with the stationary stretch de-duplicated (byte-identical label files, SOURCE.md)."""
     folder = data_dir / "culane_sample" / "driver_161_90frame" / "06030819_0755.MP4"
     seen: set[str] = set()
-    frames = []
+    out = []
     for image in sorted(folder.glob("*.jpg")):
-        text = image.with_suffix(".lines.txt").read_text()
-        if text.strip() and text in seen:
-            continue
+        text = read_culane_label(image)[1]
+        if not (text.strip() and text in seen):
+            out.append(image)
         seen.add(text)
-        frames.append((cv2.imread(str(image)), m.parse_culane_lines(text)))
-    return frames
+    return out
 
 
-def _lanenet(data_dir: Path) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
+def _culane(data_dir: Path):
+    return [(cv2.imread(str(image)), read_culane_label(image)[0]) for image in culane_unique_images(data_dir)]
+
+
+def _lanenet(data_dir: Path) -> tuple[list[TuSimpleLabel], list[np.ndarray]]:
     """The development frames: lanes from the instance masks, images downscaled to 512x288 like the test set."""
     root = data_dir / "lanenet_tusimple_masks"
     rows = np.arange(160, 720, 10)
@@ -66,7 +69,7 @@ def _lanenet(data_dir: Path) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
                   for r in rows]  # fmt: skip
             if sum(x >= 0 for x in xs) >= 5:
                 lanes.append(xs)
-        labels.append({"lanes": lanes, "h_samples": rows.tolist()})
+        labels.append(TuSimpleLabel(f"{k}", tuple(np.asarray(xs) for xs in lanes), rows.astype(np.float64)))
         images.append(np.asarray(cv2.resize(image, (512, 288), interpolation=cv2.INTER_AREA)))
     return labels, images
 
@@ -75,7 +78,7 @@ THRESHOLDS = (0.75, 0.5, 0.0)  # the thesis's, a looser one, and every detection
 
 
 def _score_tusimple_like(
-    labels: list[Any], images: list[Any], thresholds: tuple[float, ...] = THRESHOLDS
+    labels: list[TuSimpleLabel], images: list[Any], thresholds: tuple[float, ...] = THRESHOLDS
 ) -> dict[float, m.TuSimpleResult]:
     """The TuSimple metric at each threshold, from one detection pass over the frames."""
     camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
@@ -86,8 +89,8 @@ def _score_tusimple_like(
         for t in thresholds:
             found = [b for b in detected if b.confidence >= t]
             lanes = scale_lanes(boundaries_to_image(camera, found), 1280 / 512)  # labels are at 1280x720
-            preds = [m.sample_polyline_at_rows(lane.points, lab["h_samples"]) for lane in lanes]
-            frames[t].append(m.tusimple_frame(preds, lab["lanes"], lab["h_samples"]))
+            preds = [m.sample_polyline_at_rows(lane.points, lab.h_samples) for lane in lanes]
+            frames[t].append(m.tusimple_frame(preds, lab.lanes, lab.h_samples))
     return {t: m.tusimple_dataset(f) for t, f in frames.items()}
 
 
@@ -153,9 +156,9 @@ def test_dataset_cameras_agree_with_the_labels_vanishing_point(data_dir):
     camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
     rows = []
     for lab in labels:
-        ys = np.asarray(lab["h_samples"], float) * 0.4
+        ys = np.asarray(lab.h_samples, float) * 0.4
         lines = []
-        for lane in lab["lanes"]:
+        for lane in lab.lanes:
             xs = np.asarray(lane, float) * 0.4
             ok = (xs >= 0) & (ys > 160)
             if ok.sum() >= 5:
@@ -179,8 +182,8 @@ def _detections_scored(data_dir: Path) -> list[tuple[float, bool]]:
         for lab, image in zip(labels, images, strict=True):
             for b in detector.detect(image, np.random.default_rng(0)):
                 lanes = scale_lanes(boundaries_to_image(camera, [b]), 1280 / 512)
-                pred = [m.sample_polyline_at_rows(lanes[0].points, lab["h_samples"])] if lanes else []
-                best = max((m.tusimple_frame(pred, [g], lab["h_samples"]).accuracy for g in lab["lanes"]), default=0.0)
+                pred = [m.sample_polyline_at_rows(lanes[0].points, lab.h_samples)] if lanes else []
+                best = max((m.tusimple_frame(pred, [g], lab.h_samples).accuracy for g in lab.lanes), default=0.0)
                 out.append((b.confidence, bool(pred) and best >= m.TUSIMPLE_POINT_THRESH))
     frames = _culane(data_dir)
     camera = estimate_from_frames([im for im, _ in frames], guess_camera(1640, 590, 70.0)).camera
