@@ -152,6 +152,9 @@ class ClassicalDetector:
         if self.config.markers.enabled and self._last_grey is not None:
             fits = self._marker_evidence(fits)
             fits = self._raised_markers(fits, known)
+            # Again: the headings were judged against boundaries the marker lines may have replaced
+            # (a vehicle's edge across the lanes can be the only other long line until then).
+            fits = heading_agreement(fits, self.config.boundary_set, [*known, *fits])
             fits = paired_lines(fits, self.config.boundary_set, self.config.markers, self.row_sigma)
         return lane_grid_support(fits, self.config.boundary_set, self.row_sigma, [*known, *fits])
 
@@ -213,7 +216,27 @@ class ClassicalDetector:
             rivals = [f for f in out if _conflict(line, f, bs)]
             if all(confidence(f, bs, self.row_sigma) < floor for f in rivals):
                 out = [f for f in out if not any(f is r for r in rivals)] + [line]
+            else:
+                out = [self._same_line_marked(f, line) if any(f is r for r in rivals) else f for f in out]
         return sorted(out, key=lambda f: -float(f.params[2]))
+
+    def _same_line_marked(self, fit: Fitted, line: Fitted) -> Fitted:
+        """``fit`` marked as a line of markers where the marker search found the same line.
+
+        Two detections of one line, by the ridge filter and by the spot search across the whole
+        window: the fit keeps its geometry (paint, even faint, localises better than dots) and counts
+        the road the markers mark, as a line of them does (and so partners in :func:`paired_lines`).
+        The same line: within half a boundary width of it at the middle of the fit's support, and
+        parallel within the lane grid's heading.
+        """
+        bs = self.config.boundary_set
+        if fit.marked is not None or line.marked is None or confidence(fit, bs, self.row_sigma) >= bs.grid_anchor:
+            return fit
+        x = 0.5 * (fit.x_min + fit.x_max)
+        apart = abs(float(fit.lateral(np.array(x)) - line.lateral(np.array(x))))
+        if apart > self.config.fit.approx_boundary_width / 2 or abs(fit.heading(x) - line.heading(x)) > bs.grid_heading:
+            return fit
+        return replace(fit, marked=max(line.marked, fit.covered_length()))
 
     def _fit_corridors(
         self, pts: PointSet, rng: np.random.Generator, shape_prior: tuple[float, float, float] | None

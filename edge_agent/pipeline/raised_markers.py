@@ -224,8 +224,9 @@ def paired_lines(
     fits: list[Fitted], bs: BoundarySetConfig, config: MarkerConfig, sigma: FloatArray | None = None
 ) -> list[Fitted]:
     """Lines of markers a lane from another boundary, with the lane grid's weight (step 5)."""
-    # The marker search's lines: capped below 1 and marked (the sensitive pass caps but does not mark,
-    # markers_along marks but does not cap).
+    # Lines of markers that were searched for: capped below 1 (the marker search and the sensitive pass
+    # cap) and marked (by the marker search, by markers_along, or as the same line as one of the
+    # search's).  A ridge fit found unprompted (cap 1) is the lane grid's to judge.
     lines = [i for i, f in enumerate(fits) if f.cap < 1.0 and f.marked is not None]
     if not lines or bs.grid_weight <= 0.0:
         return fits

@@ -189,3 +189,47 @@ def test_a_line_of_markers_a_lane_from_another_boundary_is_corroborated():
     paint = line(-1.85, cap=1.0, marked=None)  # a painted boundary corroborates, but is not itself judged
     assert confidence(paint, bs) >= cfg.pair_partner
     assert [f.grid for f in paired_lines([dots, paint], bs, cfg)] == [bs.grid_weight, 0.0]
+
+
+def test_a_faint_line_the_marker_search_also_finds_is_a_line_of_markers(data_dir, monkeypatch):
+    """TuSimple clips/0313-1/8260: Botts' dots on concrete, and one painted line, the far left.
+
+    The sensitive pass finds the host-left line of dots as faint paint, capped below the threshold;
+    the marker search, across the whole window, finds a line of dots in the same place.  Two
+    detections of one line: it is a line of markers, and the far-left line a lane away corroborates it."""
+    camera, image, label = _tusimple_frame(data_dir, "8260")
+    (host_left,) = [line for line in _label_lines(camera, label) if 0.0 < line[0] < 2.5]
+    (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    assert found.confidence >= 0.75
+    monkeypatch.setattr(ClassicalDetector, "_same_line_marked", lambda self, fit, line: fit)
+    (alone,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    assert 0.5 <= alone.confidence < 0.75 and alone.c == found.c  # the same fit, less sure
+
+
+def test_only_the_same_line_is_marked():
+    from edge_agent.pipeline.boundary_set import Fitted
+    from edge_agent.pipeline.parabola import PointSet
+
+    detector = ClassicalDetector(CAMERA)
+
+    def fit(c: float, heading: float = 0.0, cap: float = 0.6, marked: float | None = None, step: float = 0.5):
+        xs = np.arange(8.0, 24.0, step)
+        support = PointSet.from_xy(np.column_stack([xs, c + heading * xs]))
+        return Fitted(np.array([0.0, heading, c]), support, cap=cap, marked=marked)
+
+    faint, dots = fit(1.8, step=2.0), fit(1.9, cap=0.7, marked=14.0, step=2.0)
+    assert detector._same_line_marked(faint, dots).marked == 14.0
+    for other in (fit(2.2, cap=0.7, marked=14.0), fit(1.9, heading=0.08, cap=0.7, marked=14.0), fit(1.9)):
+        assert detector._same_line_marked(faint, other).marked is None  # 0.4 m off, not parallel, no dots
+    strong = fit(1.8, cap=1.0, step=0.25)  # confident on its own: the markers add nothing
+    assert detector._same_line_marked(strong, dots).marked is None
+
+
+def test_headings_are_judged_against_the_boundaries_that_remain(data_dir):
+    """TuSimple clips/0313-1/14900: until the marker lines replace it, a vehicle's edge across the lanes
+    is the only other long line, and the outer-right line (2.8 m of paint) runs 0.2 rad off it.  Judged
+    against the lines of dots that take its place, it is parallel: 0.61 with the lane grid, not 0.50."""
+    camera, image, label = _frame_4(data_dir)
+    (outer,) = [line for line in _label_lines(camera, label) if line[0] < -4.0]
+    (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, outer)]
+    assert found.confidence > 0.55

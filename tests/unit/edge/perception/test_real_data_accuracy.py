@@ -137,7 +137,8 @@ def test_tusimple_frames(data_dir):
         per_frame = " ".join(f"{f.accuracy:.2f}" for f in r.frames)
         print(f"TuSimple (6 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}", per_frame)
     strict, loose = scores[0.75], scores[0.5]
-    assert strict.accuracy >= 0.69 and strict.fp <= 0.05  # 0.716: frame 4's pair of dot lines counts
+    # 0.752: frame 4's pair of dot lines counts, and frame 5's line of dots seen twice
+    assert strict.accuracy >= 0.73 and strict.fp <= 0.05
     assert loose.accuracy >= 0.82 and loose.fn <= 0.23  # 0.844: and its third line of dots
     assert scores[0.0].accuracy >= 0.83  # every detection kept: the ceiling of any confidence (0.854 today)
 
@@ -147,7 +148,7 @@ def test_development_frames(data_dir):
     scores = _score_tusimple_like(labels, images, (0.75, 0.5))
     for t, r in scores.items():
         print(f"TuSimple dev (lanenet, 3 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}")
-    assert scores[0.75].accuracy >= 0.58 and scores[0.5].accuracy >= 0.73
+    assert scores[0.75].accuracy >= 0.62 and scores[0.5].accuracy >= 0.73  # 0.641 and 0.750 today
 
 
 def test_dataset_cameras_agree_with_the_labels_vanishing_point(data_dir):
