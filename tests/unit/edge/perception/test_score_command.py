@@ -228,3 +228,25 @@ def test_a_frame_labelled_twice_or_matching_two_labels_is_refused(tmp_path, caps
     labels.write_text("\n".join(json.dumps({**lane, "raw_file": f}) for f in ("clips/a/20.jpg", "a/20.jpg")))
     assert main(["score", str(detections), "--tusimple", str(labels)]) == 1
     assert "image clips/a/20.jpg matches 2 labels" in capsys.readouterr().err
+
+
+@pytest.mark.onnx
+def test_an_onnx_models_detections_are_scored(tmp_path, capsys):
+    """The learned route: a (constant) CLRNet export through detect --json, then score against CULane labels."""
+    from tests.unit.edge.perception.onnx_graphs import const_model
+    from tests.unit.edge.perception.test_onnx_backend import _clrnet_pred
+
+    model = const_model(tmp_path / "m.onnx", [1, 3, 320, 800], {"pred": _clrnet_pred()})
+    (tmp_path / "m.lane.yaml").write_text("family: clrnet\n")
+    image = _culane_frame(tmp_path, "00000", "")
+    assert main(["detect", str(image), "--model", str(model), "--json", "--threshold", "0.5"]) == 0
+    detected = json.loads(capsys.readouterr().out)
+    first, _ = detected[0]["lanes"]  # confidences 0.95 and 0.8
+    # Label the first lane where the model put it, and one more lane the model missed.
+    label = " ".join(f"{x:.1f} {y:.1f}" for x, y in first["points"])
+    image.with_suffix(".lines.txt").write_text(f"{label}\n5 199 5 100 5 0\n")
+    detections = _write(tmp_path / "det.json", detected)
+    assert main(["score", str(detections), "--culane", "--threshold", "0.5", "--threshold", "0.9", "--json"]) == 0
+    loose, strict = _rows(capsys)
+    assert (loose["tp"], loose["fp"], loose["fn"]) == (1, 1, 1)
+    assert (strict["tp"], strict["fp"], strict["fn"]) == (1, 0, 1)
