@@ -100,16 +100,17 @@ def _score_tusimple(args: argparse.Namespace, detected: list[Any], thresholds: l
             "threshold": t, "accuracy": r.accuracy, "fp": r.fp, "fn": r.fn,
             "per_frame": [f.accuracy for f in r.frames],
         })  # fmt: skip
-    return {"metric": "tusimple", "frames": len(detected), "labelled": len(labels), "rows": rows_out}
+    images = [e.image for e in detected]
+    return {"metric": "tusimple", "frames": len(detected), "labelled": len(labels), "images": images, "rows": rows_out}
 
 
 def _score_culane(args: argparse.Namespace, detected: list[Any], thresholds: list[float]) -> dict[str, Any]:
     from edge_agent.pipeline import lane_metrics as m
     from edge_agent.sources.lane_labels import read_culane_label
 
-    totals = {t: m.CULaneResult(0, 0, 0) for t in thresholds}
+    frames: dict[float, list[m.CULaneResult]] = {t: [] for t in thresholds}
     seen: set[str] = set()
-    scored = 0
+    images = []
     for entry in detected:
         gt, text = read_culane_label(Path(entry.image))
         if args.unique_labels and text.strip():
@@ -117,14 +118,17 @@ def _score_culane(args: argparse.Namespace, detected: list[Any], thresholds: lis
                 continue
             seen.add(text)
         shape = _image_shape(entry.image)
-        scored += 1
+        images.append(entry.image)
         for t in thresholds:
-            totals[t] = totals[t] + m.culane_frame(_kept(entry.lanes, t), gt, shape)
-    rows_out = [
-        {"threshold": t, "precision": r.precision, "recall": r.recall, "f1": r.f1, "tp": r.tp, "fp": r.fp, "fn": r.fn}
-        for t, r in totals.items()
-    ]
-    return {"metric": "culane", "frames": scored, "detected": len(detected), "rows": rows_out}
+            frames[t].append(m.culane_frame(_kept(entry.lanes, t), gt, shape))
+    rows_out = []
+    for t, per_frame in frames.items():
+        r = sum(per_frame, m.CULaneResult(0, 0, 0))  # micro average: counts summed over the frames
+        rows_out.append({
+            "threshold": t, "precision": r.precision, "recall": r.recall, "f1": r.f1,
+            "tp": r.tp, "fp": r.fp, "fn": r.fn, "per_frame": [[f.tp, f.fp, f.fn] for f in per_frame],
+        })  # fmt: skip
+    return {"metric": "culane", "frames": len(images), "detected": len(detected), "images": images, "rows": rows_out}
 
 
 def _text(result: dict[str, Any], everything: bool) -> list[str]:

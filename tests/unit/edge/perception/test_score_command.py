@@ -54,7 +54,7 @@ def test_tusimple_accuracy_fp_fn_per_threshold(tusimple, capsys):
     every, strict = result["rows"]
     # Frame a: both lanes right (1.0); frame b: none (0.0).  At 0.5 frame a keeps one lane of two.
     assert every["accuracy"] == pytest.approx(0.5) and every["fn"] == pytest.approx(0.5)
-    assert every["per_frame"] == [1.0, 0.0]
+    assert every["per_frame"] == [1.0, 0.0] and result["images"] == ["root/clips/a/20.jpg", "root/clips/b/20.jpg"]
     assert strict["accuracy"] == pytest.approx(0.25) and strict["fn"] == pytest.approx(0.75)
     assert strict["fp"] == 0.0
 
@@ -106,8 +106,15 @@ def test_culane_precision_recall_f1_and_repeated_labels(tmp_path, capsys):
         ],
     )
     assert main(["score", str(detections), "--culane", "--threshold", "0.75", "--json"]) == 0
-    row = json.loads(capsys.readouterr().out)["rows"][0]
+    result = json.loads(capsys.readouterr().out)
+    (row,) = result["rows"]
     assert (row["tp"], row["fp"], row["fn"]) == (2, 0, 2)
+    assert result["images"] == [str(first), str(again), str(empty)]
+    assert row["per_frame"] == [[1, 0, 1], [1, 0, 1], [0, 0, 0]]  # the stray lane is below 0.75
+    assert main(["score", str(detections), "--culane", "--unique-labels", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["images"] == [str(first), str(empty)] and result["detected"] == 3
+    assert result["rows"][0]["per_frame"] == [[1, 1, 1], [0, 1, 0]]
     assert main(["score", str(detections), "--culane", "--unique-labels"]) == 0
     out = capsys.readouterr().out
     # 00090 repeats 00000's label and is left out; the empty label of 00180 is a frame without lanes.
