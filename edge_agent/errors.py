@@ -28,11 +28,11 @@ def os_reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def check_range(value: float, what: str, bounds: tuple[float, float], unit: str) -> float:
+def check_range(value: float, what: str, bounds: tuple[float, float], unit: str = "") -> float:
     """``value``, or ConfigError saying ``what`` and its range (NaN is outside every range)."""
     lo, hi = bounds
     if not lo <= value <= hi:
-        raise ConfigError(f"{what} {value:g} is outside {lo:g}..{hi:g} {unit}")
+        raise ConfigError(f"{what} {value:g} is outside {lo:g}..{hi:g}" + (f" {unit}" if unit else ""))
     return value
 
 

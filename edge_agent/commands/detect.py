@@ -152,8 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from edge_agent.geo.camera import HFOV_RANGE_DEG
 
     check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")
-    if not 0.0 <= args.threshold <= 1.0:
-        raise ConfigError(f"--threshold {args.threshold} is outside 0..1")
+    check_range(args.threshold, "--threshold", (0.0, 1.0))
     if args.batch_size < 1:
         raise ConfigError("--batch-size must be at least 1")
     detector = args.detector or ("onnx" if args.model else "classical")

@@ -18,7 +18,10 @@ import argparse
 import json
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from edge_agent.sources.lane_labels import DetectedImage
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,11 +70,11 @@ def _image_shape(image: str) -> tuple[int, int]:
     return int(shape[0]), int(shape[1])
 
 
-def _kept(lanes: Any, threshold: float) -> list[Any]:
-    return [points for points, conf in lanes if conf >= threshold]
+def _kept(entry: DetectedImage, threshold: float) -> list[Any]:
+    return [points for points, conf in entry.lanes if conf >= threshold]
 
 
-def _score_tusimple(args: argparse.Namespace, detected: list[Any], thresholds: list[float]) -> dict[str, Any]:
+def _score_tusimple(args: argparse.Namespace, detected: list[DetectedImage], thresholds: list[float]) -> dict[str, Any]:
     import numpy as np
 
     from edge_agent.errors import SourceError
@@ -91,7 +94,7 @@ def _score_tusimple(args: argparse.Namespace, detected: list[Any], thresholds: l
             rows, cols = _image_shape(entry.image)
             scale = np.array([label_size[0] / cols, label_size[1] / rows])
         for t in thresholds:
-            preds = [m.sample_polyline_at_rows(p * scale, label.h_samples) for p in _kept(entry.lanes, t)]
+            preds = [m.sample_polyline_at_rows(p * scale, label.h_samples) for p in _kept(entry, t)]
             frames[t].append(m.tusimple_frame(preds, label.lanes, label.h_samples))
     rows_out = []
     for t in thresholds:
@@ -104,7 +107,7 @@ def _score_tusimple(args: argparse.Namespace, detected: list[Any], thresholds: l
     return {"metric": "tusimple", "frames": len(detected), "labelled": len(labels), "images": images, "rows": rows_out}
 
 
-def _score_culane(args: argparse.Namespace, detected: list[Any], thresholds: list[float]) -> dict[str, Any]:
+def _score_culane(args: argparse.Namespace, detected: list[DetectedImage], thresholds: list[float]) -> dict[str, Any]:
     from edge_agent.pipeline import lane_metrics as m
     from edge_agent.sources.lane_labels import read_culane_label
 
@@ -120,7 +123,7 @@ def _score_culane(args: argparse.Namespace, detected: list[Any], thresholds: lis
         shape = _image_shape(entry.image)
         images.append(entry.image)
         for t in thresholds:
-            frames[t].append(m.culane_frame(_kept(entry.lanes, t), gt, shape))
+            frames[t].append(m.culane_frame(_kept(entry, t), gt, shape))
     rows_out = []
     for t, per_frame in frames.items():
         r = sum(per_frame, m.CULaneResult(0, 0, 0))  # micro average: counts summed over the frames
@@ -150,13 +153,10 @@ def _text(result: dict[str, Any], everything: bool) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge_agent.errors import ConfigError, SourceError
+    from edge_agent.errors import ConfigError, SourceError, check_range
     from edge_agent.sources.lane_labels import read_detections
 
-    thresholds = args.threshold or [0.0]
-    for t in thresholds:
-        if not 0.0 <= t <= 1.0:
-            raise ConfigError(f"--threshold {t} is outside 0..1")
+    thresholds = [check_range(t, "--threshold", (0.0, 1.0)) for t in args.threshold or [0.0]]
     if args.culane and args.label_size:
         raise ConfigError("--label-size is for --tusimple (CULane labels are at the images' own size)")
     if args.tusimple and args.unique_labels:

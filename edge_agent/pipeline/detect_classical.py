@@ -38,7 +38,14 @@ from edge_agent.pipeline.parabola import (
     sequential_msac,
 )
 from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
-from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, paired_lines, spot_response
+from edge_agent.pipeline.raised_markers import (
+    MarkerConfig,
+    marker_lines,
+    markers_along,
+    paired_lines,
+    same_line_marked,
+    spot_response,
+)
 from edge_agent.pipeline.types import ParabolicBoundary
 
 
@@ -217,26 +224,12 @@ class ClassicalDetector:
             if all(confidence(f, bs, self.row_sigma) < floor for f in rivals):
                 out = [f for f in out if not any(f is r for r in rivals)] + [line]
             else:
-                out = [self._same_line_marked(f, line) if any(f is r for r in rivals) else f for f in out]
+                half = cfg.fit.approx_boundary_width / 2
+                out = [
+                    same_line_marked(f, line, bs, half, self.row_sigma) if any(f is r for r in rivals) else f
+                    for f in out
+                ]
         return sorted(out, key=lambda f: -float(f.params[2]))
-
-    def _same_line_marked(self, fit: Fitted, line: Fitted) -> Fitted:
-        """``fit`` marked as a line of markers where the marker search found the same line.
-
-        Two detections of one line, by the ridge filter and by the spot search across the whole
-        window: the fit keeps its geometry (paint, even faint, localises better than dots) and counts
-        the road the markers mark, as a line of them does (and so partners in :func:`paired_lines`).
-        The same line: within half a boundary width of it at the middle of the fit's support, and
-        parallel within the lane grid's heading.
-        """
-        bs = self.config.boundary_set
-        if fit.marked is not None or line.marked is None or confidence(fit, bs, self.row_sigma) >= bs.grid_anchor:
-            return fit
-        x = 0.5 * (fit.x_min + fit.x_max)
-        apart = abs(float(fit.lateral(np.array(x)) - line.lateral(np.array(x))))
-        if apart > self.config.fit.approx_boundary_width / 2 or abs(fit.heading(x) - line.heading(x)) > bs.grid_heading:
-            return fit
-        return replace(fit, marked=max(line.marked, fit.covered_length()))
 
     def _fit_corridors(
         self, pts: PointSet, rng: np.random.Generator, shape_prior: tuple[float, float, float] | None

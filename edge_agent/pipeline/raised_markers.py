@@ -235,13 +235,37 @@ def paired_lines(
     out = list(fits)
     for i in lines:
         line = fits[i]
-        x = 0.5 * (line.x_min + line.x_max)
-        at = np.array(x)
         for other in partners:
             if other is line:
                 continue
-            apart = abs(float(line.lateral(at) - other.lateral(at)))
-            if lo <= apart <= hi and abs(line.heading(x) - other.heading(x)) <= bs.grid_heading:
+            apart, turn = _apart_and_turn(line, other)
+            if lo <= apart <= hi and turn <= bs.grid_heading:
                 out[i] = replace(line, grid=bs.grid_weight)
                 break
     return out
+
+
+def same_line_marked(
+    fit: Fitted, line: Fitted, bs: BoundarySetConfig, half_width: float, sigma: FloatArray | None = None
+) -> Fitted:
+    """``fit`` marked as a line of markers where the marker search found the same ``line``.
+
+    Two detections of one line, by the ridge filter and by the spot search across the whole window:
+    the fit keeps its geometry (paint, even faint, localises better than dots) and counts the road the
+    markers mark, as a line of them does (and so partners in :func:`paired_lines`).  The same line:
+    within ``half_width`` (half a boundary's width) of it at the middle of the fit's support, and
+    parallel within the lane grid's heading.  A fit confident on its own is left as it is.
+    """
+    if fit.marked is not None or line.marked is None or confidence(fit, bs, sigma) >= bs.grid_anchor:
+        return fit
+    apart, turn = _apart_and_turn(fit, line)
+    if apart > half_width or turn > bs.grid_heading:
+        return fit
+    return replace(fit, marked=max(line.marked, fit.covered_length()))
+
+
+def _apart_and_turn(a: Fitted, b: Fitted) -> tuple[float, float]:
+    """How far apart and how far from parallel (rad) ``b`` is from ``a``, at the middle of ``a``'s support."""
+    x = 0.5 * (a.x_min + a.x_max)
+    at = np.array(x)
+    return abs(float(a.lateral(at) - b.lateral(at))), abs(a.heading(x) - b.heading(x))

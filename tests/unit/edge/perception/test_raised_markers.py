@@ -201,16 +201,17 @@ def test_a_faint_line_the_marker_search_also_finds_is_a_line_of_markers(data_dir
     (host_left,) = [line for line in _label_lines(camera, label) if 0.0 < line[0] < 2.5]
     (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
     assert found.confidence >= 0.75
-    monkeypatch.setattr(ClassicalDetector, "_same_line_marked", lambda self, fit, line: fit)
+    monkeypatch.setattr(detect_classical, "same_line_marked", lambda fit, *args: fit)
     (alone,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
     assert 0.5 <= alone.confidence < 0.75 and alone.c == found.c  # the same fit, less sure
 
 
 def test_only_the_same_line_is_marked():
-    from edge_agent.pipeline.boundary_set import Fitted
+    from edge_agent.pipeline.boundary_set import BoundarySetConfig, Fitted
     from edge_agent.pipeline.parabola import PointSet
+    from edge_agent.pipeline.raised_markers import same_line_marked
 
-    detector = ClassicalDetector(CAMERA)
+    bs = BoundarySetConfig()
 
     def fit(c: float, heading: float = 0.0, cap: float = 0.6, marked: float | None = None, step: float = 0.5):
         xs = np.arange(8.0, 24.0, step)
@@ -218,11 +219,11 @@ def test_only_the_same_line_is_marked():
         return Fitted(np.array([0.0, heading, c]), support, cap=cap, marked=marked)
 
     faint, dots = fit(1.8, step=2.0), fit(1.9, cap=0.7, marked=14.0, step=2.0)
-    assert detector._same_line_marked(faint, dots).marked == 14.0
+    assert same_line_marked(faint, dots, bs, 0.25).marked == 14.0
     for other in (fit(2.2, cap=0.7, marked=14.0), fit(1.9, heading=0.08, cap=0.7, marked=14.0), fit(1.9)):
-        assert detector._same_line_marked(faint, other).marked is None  # 0.4 m off, not parallel, no dots
+        assert same_line_marked(faint, other, bs, 0.25).marked is None  # 0.4 m off, not parallel, no dots
     strong = fit(1.8, cap=1.0, step=0.25)  # confident on its own: the markers add nothing
-    assert detector._same_line_marked(strong, dots).marked is None
+    assert same_line_marked(strong, dots, bs, 0.25).marked is None
 
 
 def test_headings_are_judged_against_the_boundaries_that_remain(data_dir):
