@@ -39,7 +39,7 @@ from edge_agent.pipeline.sync import Poses, fill_altitude, frame_times, poses_at
 from edge_agent.pipeline.types import FramePerception
 from edge_agent.sources.camera_file import read_camera
 from edge_agent.sources.gnss import read_gnss
-from edge_agent.sources.perceived_video import file_fingerprint
+from edge_agent.sources.perceived_video import PerceptionSettings, file_fingerprint
 from edge_agent.uplink.build import BuildParams, BuildStats, lane_boundary, uploads
 from edge_agent.uplink.wire import LaneBoundary, LaneUpload
 
@@ -337,15 +337,25 @@ def process_recording(
     *,
     resume: Checkpoint | None = None,
     on_progress: ProgressCallback | None = None,
+    perception: PerceptionSettings | None = None,
 ) -> Generator[ChunkResult, None, None]:
-    """Process one recording chunk by chunk (docs/edge-processing.md)."""
+    """Process one recording chunk by chunk (docs/edge-processing.md).
+
+    ``perception`` (detector, threshold, ROI rows) applies to a video file; a ``PerceptionSource``
+    brings its own.
+    """
     cam = read_camera(Path(camera))
-    source = video if not isinstance(video, (str, Path)) else video_perception(Path(video), cam, Path(camera))
+    if isinstance(video, (str, Path)):
+        source = video_perception(Path(video), cam, Path(camera), perception or PerceptionSettings())
+    else:
+        source = video
     n_frames = source.n_frames
     gnss_path = Path(gnss)
     recording = file_fingerprint(gnss_path, Path(camera)) + ":" + source.fingerprint
     if resume is not None and resume.recording != recording:
-        raise ConfigError("the checkpoint was made for other inputs (video, GNSS or camera file changed)")
+        raise ConfigError(
+            "the checkpoint was made for other inputs (video, GNSS or camera file, or perception settings changed)"
+        )
     prep = _prepare(read_gnss(gnss_path), osm_source, n_frames, source.fps, config)
     rng = np.random.default_rng(config.seed)
     if resume is None:
@@ -374,8 +384,11 @@ def process_recording(
         start, index = stop, index + 1
 
 
-def video_perception(video: Path, camera: CameraModel, camera_file: Path | None = None) -> PerceptionSource:
+def video_perception(
+    video: Path, camera: CameraModel, camera_file: Path | None = None, settings: PerceptionSettings | None = None
+) -> PerceptionSource:
     """The perception pipeline over a video file (edge_agent.pipeline.perception)."""
     from edge_agent.sources.perceived_video import VideoPerception
 
-    return VideoPerception(video, camera, "the camera" if camera_file is None else f"camera file {camera_file}")
+    name = "the camera" if camera_file is None else f"camera file {camera_file}"
+    return VideoPerception(video, camera, name, settings)

@@ -1,10 +1,12 @@
-"""I/O helpers of the perception commands (detect, calibrate, doctor): images and JSON out.
+"""Helpers of the perception commands (detect, process, calibrate, doctor): the detector's options,
+images in and JSON out.
 
 Camera files are read by :mod:`edge_agent.sources.camera_file`, shared with ``process``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 from typing import Any
@@ -37,3 +39,46 @@ def write_json(path: str | Path, data: Any) -> None:
     except OSError as exc:
         raise OutputError(f"cannot write {p}: {os_reason(exc)}") from None
     write_atomic(p, (json.dumps(data, indent=2) + "\n").encode("utf-8"))
+
+
+def add_detector_arguments(parser: argparse._ActionsContainer) -> None:
+    """The options of the lane detector, the same for ``detect`` and ``process``."""
+    parser.add_argument("--model", type=Path, metavar="M.onnx", help="a CLRNet, UFLDv2 or LaneATT ONNX export")
+    parser.add_argument("--card", type=Path, metavar="CARD", help="its model card (default: M.lane.yaml next to it)")
+    parser.add_argument(
+        "--threshold", type=float, default=0.75, help="minimum lane confidence 0..1 (default 0.75, as the thesis)"
+    )
+    parser.add_argument("--batch-size", type=int, default=1, help="images per model run (onnx)")
+    parser.add_argument(
+        "--roi-top", type=float, metavar="PX", help="ignore image rows above this one (sky; classical detector)"
+    )
+    parser.add_argument(
+        "--roi-bottom", type=float, metavar="PX", help="ignore image rows below this one (bonnet; classical detector)"
+    )
+
+
+def check_detector_arguments(args: argparse.Namespace, onnx: bool) -> None:
+    """ConfigError naming the option for a detector option out of range or not for this detector."""
+    from edge_agent.errors import ConfigError, check_range
+
+    check_range(args.threshold, "--threshold", (0.0, 1.0))
+    if args.batch_size < 1:
+        raise ConfigError("--batch-size must be at least 1")
+    if args.card is not None and args.model is None:
+        raise ConfigError("--card needs --model")
+    if onnx and (args.roi_top is not None or args.roi_bottom is not None):
+        raise ConfigError(
+            "--roi-top/--roi-bottom bound what the classical detector reads; a model reads the crop of its card "
+            "(input.roi)"
+        )
+
+
+def perception_settings(args: argparse.Namespace) -> Any:
+    """``process``'s detector options as the :class:`PerceptionSettings` of a recorded drive."""
+    from edge_agent.sources.perceived_video import PerceptionSettings
+
+    check_detector_arguments(args, onnx=args.model is not None)
+    return PerceptionSettings(
+        model=args.model, card=args.card, threshold=args.threshold, batch_size=args.batch_size,
+        roi_top_px=args.roi_top, roi_bottom_px=args.roi_bottom,
+    )  # fmt: skip

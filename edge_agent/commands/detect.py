@@ -21,6 +21,8 @@ DEFAULT_ASSUMPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from edge_agent.commands._perception_io import add_detector_arguments
+
     parser.description = (
         "Detect lane markings in still images and print them in pixels of each image. "
         + DEFAULT_ASSUMPTION.format(hfov=60, height=1.5)
@@ -34,14 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="classical (default, no weights) or onnx (default when --model is given)",
     )
-    parser.add_argument("--model", metavar="M.onnx", help="a CLRNet, UFLDv2 or LaneATT ONNX export")
-    parser.add_argument("--card", metavar="CARD", help="its model card (default: M.lane.yaml next to it)")
-    parser.add_argument(
-        "--threshold", type=float, default=0.75, help="minimum lane confidence 0..1 (default 0.75, as the thesis)"
-    )
-    parser.add_argument("--batch-size", type=int, default=1, help="images per model run (onnx)")
-    parser.add_argument("--roi-top", type=float, metavar="PX", help="ignore image rows above this one (sky)")
-    parser.add_argument("--roi-bottom", type=float, metavar="PX", help="ignore image rows below this one (bonnet)")
+    add_detector_arguments(parser)
     parser.add_argument(
         "--hfov",
         type=float,
@@ -54,12 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _roi(args: argparse.Namespace, width: int, height: int) -> Any:
     from edge_agent.pipeline.birdseye import Roi
 
-    if args.roi_top is None and args.roi_bottom is None:
-        return Roi()
-    top = 0.0 if args.roi_top is None else args.roi_top
-    bottom = float(height) if args.roi_bottom is None else args.roi_bottom
     try:
-        return Roi(image_box=(0.0, top, float(width), bottom))
+        return Roi.image_rows(width, height, args.roi_top, args.roi_bottom)
     except ValueError as exc:
         from edge_agent.errors import ConfigError
 
@@ -147,17 +138,15 @@ def _detect_onnx(args: argparse.Namespace, images: dict[str, Any]) -> dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import read_image
+    from edge_agent.commands._perception_io import check_detector_arguments, read_image
     from edge_agent.errors import ConfigError, check_range
     from edge_agent.geo.camera import HFOV_RANGE_DEG
 
     check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")
-    check_range(args.threshold, "--threshold", (0.0, 1.0))
-    if args.batch_size < 1:
-        raise ConfigError("--batch-size must be at least 1")
     detector = args.detector or ("onnx" if args.model else "classical")
     if detector == "onnx" and not args.model:
         raise ConfigError("--detector onnx needs --model M.onnx")
+    check_detector_arguments(args, onnx=detector == "onnx")
     images = {path: read_image(path) for path in args.images}
     if detector == "onnx":
         results = _detect_onnx(args, images)

@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--overwrite", action="store_true", help="replace the upload bodies an earlier run left in --out"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress display")
+    from edge_agent.commands._perception_io import add_detector_arguments
+
+    add_detector_arguments(parser.add_argument_group("lane detector (default: classical, no weights)"))
 
 
 BODY_GLOB = "upload-*.*"  # what a run writes into --out (json or kml), and all it removes with --overwrite
@@ -67,6 +70,8 @@ def _finite(value: float, option: str, *, positive: bool = False) -> float:
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from edge_agent.commands._perception_io import perception_settings
+    from edge_agent.errors import ConfigError
     from edge_agent.output import check_folder, make_folder, remove_file, write_atomic
     from edge_agent.processing import ProcessingConfig, RoadSource, process_recording
     from edge_agent.processing import Progress as Step
@@ -75,9 +80,15 @@ def run(args: argparse.Namespace) -> int:
     from edge_agent.sources.overpass import OverpassEndpoint
     from edge_agent.uplink.kml import to_kml
 
+    perception = perception_settings(args)
     check_folder(args.out)  # before any work; the folder itself is made once the inputs have been read
     earlier = _earlier_bodies(args.out, args.overwrite)
-    fps = read_camera(args.camera).fps
+    camera = read_camera(args.camera)
+    try:
+        perception.roi(camera)
+    except ConfigError as exc:
+        raise ConfigError(f"--roi-top/--roi-bottom: {exc}") from None
+    fps = camera.fps
     config = ProcessingConfig(
         vehicle_id=args.vehicle_id,
         clock_offset_s=_finite(args.clock_offset, "--clock-offset"),
@@ -99,7 +110,10 @@ def run(args: argparse.Namespace) -> int:
 
         # process_recording reads the camera, video, GNSS log and roads before its first chunk, so a
         # bad input fails here without leaving an empty --out behind.
-        for chunk in process_recording(args.video, args.gps, args.camera, source, config, on_progress=progress):
+        chunks = process_recording(
+            args.video, args.gps, args.camera, source, config, on_progress=progress, perception=perception
+        )
+        for chunk in chunks:
             make_folder(args.out)
             for path in earlier:  # once the inputs have been read: a bad input leaves them in place
                 remove_file(path)

@@ -113,10 +113,22 @@ class MapCacheConfig(_Section):
     on_metered: bool = True  # deltas are small; False pulls only on an unmetered network
 
 
+class PerceptionSection(_Section):
+    """The lane detector (edge_agent.sources.perceived_video.PerceptionSettings)."""
+
+    model: ConfigPath | None = None  # an ONNX export; None: the classical detector
+    card: ConfigPath | None = None  # its model card; None: the card next to the model
+    threshold: Annotated[float, Field(ge=0, le=1)] = 0.75
+    batch_size: Annotated[int, Field(ge=1)] = 1
+    roi_top_px: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
+    roi_bottom_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+
+
 class ProcessingConfig(_Section):
     osm_file: ConfigPath | None = None
     overpass_url: Annotated[str, Field(pattern=r"^https?://")] | None = None
     progress_log_s: Seconds = 30.0
+    perception: PerceptionSection = PerceptionSection()
     # Passed unchanged to edge_agent.processing, which validates its own settings.
     options: dict[str, Any] = Field(default_factory=dict)
 

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 from edge_agent.daemon.config import DaemonConfig
 from edge_agent.daemon.recordings import Recording
-from edge_agent.errors import ConfigError
+from edge_agent.errors import ConfigError, ModelError
 from edge_agent.uplink.wire import LaneUpload
 
 ProgressFn = Callable[[int, int, str], None]  # (units done, units total, stage) — frames, for the pipeline
@@ -84,6 +84,26 @@ class PipelineProcessor:
         except TypeError as exc:
             raise ConfigError(f"processing.options: {exc}") from exc
         self._osm_source = self._make_osm_source(config)
+        self._perception = self._perception_settings(config)
+
+    @staticmethod
+    def _perception_settings(config: DaemonConfig) -> Any:
+        """The detector settings, with the model loaded once now: a bad model stops the daemon (and
+        ``run --check``) before any recording is taken."""
+        from edge_agent.sources.model import load_lane_model
+        from edge_agent.sources.perceived_video import PerceptionSettings
+
+        p = config.processing.perception
+        try:
+            settings = PerceptionSettings(p.model, p.card, p.threshold, p.batch_size, p.roi_top_px, p.roi_bottom_px)
+        except ConfigError as exc:
+            raise ConfigError(f"processing.perception: {exc}") from None
+        if settings.model is not None:
+            try:
+                load_lane_model(settings.model, settings.card)
+            except ModelError as exc:
+                raise ModelError(f"processing.perception: {exc}") from None
+        return settings
 
     @staticmethod
     def _make_osm_source(config: DaemonConfig) -> Any:
@@ -119,6 +139,7 @@ class PipelineProcessor:
             self._config,
             resume=checkpoint,
             on_progress=progress,
+            perception=self._perception,
         )
         skipped = 0
         for result in chunks:

@@ -54,6 +54,22 @@ class Roi:
             if not (u1 > u0 and v1 > v0):
                 raise ValueError(f"ROI image box {self.image_box} is empty")
 
+    @classmethod
+    def image_rows(cls, width: int, height: int, top: float | None = None, bottom: float | None = None) -> Roi:
+        """The default ground window, reading only image rows ``top..bottom`` (sky above, bonnet below)."""
+        if top is None and bottom is None:
+            return cls()
+        v0 = 0.0 if top is None else float(top)
+        v1 = float(height) if bottom is None else float(bottom)
+        box = (0.0, v0, float(width), v1)
+        if not all(np.isfinite(box)):
+            raise ValueError(f"ROI rows must be finite numbers, got {box[1]:g}..{box[3]:g}")
+        if box[1] >= height or box[3] <= 0:
+            raise ValueError(f"ROI rows {box[1]:g}..{box[3]:g} leave nothing of the {height} rows of the frame")
+        if box[1] >= box[3]:
+            raise ValueError(f"ROI rows {box[1]:g}..{box[3]:g} are empty: the top row must lie above the bottom one")
+        return cls(image_box=box)
+
 
 @dataclass(frozen=True)
 class GridSpacing:
@@ -112,7 +128,8 @@ def _check_usable(camera: CameraModel, roi: Roi, xs: FloatArray, valid: BoolArra
             f"{frame} shows {rows} rows of the road {xs[0]:.1f}..{roi.x_far:g} m ahead, at most {width:.1f} m "
             f"across (needs {MIN_ROWS} rows, {MIN_WIDTH_M:g} m across)"
         )
-    raise ConfigError(f"the camera sees no usable road area: {seen}; check fx, fy, dist and pitch_deg")
+    suspects = "fx, fy, dist and pitch_deg" + (", and the ROI's image rows" if roi.image_box is not None else "")
+    raise ConfigError(f"the camera sees no usable road area: {seen}; check {suspects}")
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,15 @@ The video is read by :mod:`edge_agent.sources.video` and perceived by
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Iterator
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
-from edge_agent.errors import ConfigError, SourceError, os_reason
+from edge_agent.errors import ConfigError, SourceError, check_range, os_reason
 from edge_agent.geo.camera import CameraModel
+from edge_agent.pipeline.birdseye import Roi
 from edge_agent.pipeline.types import FramePerception
 
 
@@ -28,6 +32,53 @@ def file_fingerprint(*paths: Path) -> str:
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:32]
 
 
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """What the user chooses about the perception of a recorded drive (``process``, the daemon).
+
+    ``model``, an ONNX export (CLRNet, UFLDv2, LaneATT) with its ``card`` (default: the card next to
+    it), selects the onnx detector; without one the classical detector runs.  ``threshold`` is the
+    detection threshold (0.75, as the thesis) and ``batch_size`` the frames per model run.
+    ``roi_top_px``/``roi_bottom_px`` bound the image rows the classical detector reads (the sky
+    above, the bonnet below); a model reads the crop its card gives, so they cannot go with one.
+    """
+
+    model: Path | None = None
+    card: Path | None = None
+    threshold: float = 0.75
+    batch_size: int = 1
+    roi_top_px: float | None = None
+    roi_bottom_px: float | None = None
+
+    def __post_init__(self) -> None:
+        check_range(self.threshold, "detection threshold", (0.0, 1.0))
+        if self.batch_size < 1:
+            raise ConfigError(f"batch size must be at least 1, got {self.batch_size}")
+        if self.card is not None and self.model is None:
+            raise ConfigError("a model card needs its model")
+        if self.model is not None and (self.roi_top_px is not None or self.roi_bottom_px is not None):
+            raise ConfigError(
+                "the ROI rows bound what the classical detector reads; a model reads the crop of its card (input.roi)"
+            )
+
+    def roi(self, camera: CameraModel) -> Roi:
+        """The classical detector's ROI for frames of ``camera``."""
+        try:
+            return Roi.image_rows(camera.width, camera.height, self.roi_top_px, self.roi_bottom_px)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+    def fingerprint(self) -> str:
+        """The settings and the model's files: a checkpoint must match them to be resumed."""
+        fields: dict[str, Any] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
+        if self.model is not None:
+            from edge_agent.sources.model import find_card
+
+            card = self.card if self.card is not None else find_card(self.model)
+            fields["files"] = file_fingerprint(self.model, card)
+        return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
+
+
 WARMUP_FRAMES = 60  # perception frames run before a resumed chunk, so its tracks are confirmed
 
 
@@ -40,12 +91,26 @@ class VideoPerception:
     ``start`` so that tracks are confirmed when the chunk begins; their output is dropped.
     """
 
-    def __init__(self, video: Path, camera: CameraModel, camera_name: str = "the camera") -> None:
+    def __init__(
+        self,
+        video: Path,
+        camera: CameraModel,
+        camera_name: str = "the camera",
+        settings: PerceptionSettings | None = None,
+    ) -> None:
         from edge_agent.sources.video import VideoSource
 
-        self._video = VideoSource(video, camera)
+        self._settings = settings or PerceptionSettings()
         self._camera = camera
         self._camera_name = camera_name  # e.g. "camera file cam.json", for errors of the camera itself
+        self._roi = self._settings.roi(camera)
+        self._model = None
+        if self._settings.model is not None:
+            from edge_agent.sources.model import load_lane_model
+
+            # Loaded (and checked against its card) once, before any frame: a bad model fails up front.
+            self._model = load_lane_model(self._settings.model, self._settings.card)
+        self._video = VideoSource(video, camera)
         self._path = video
         count = self._video.frame_count
         self._n = count if count is not None else sum(1 for _ in self._video)
@@ -63,7 +128,7 @@ class VideoPerception:
 
     @property
     def fingerprint(self) -> str:
-        return file_fingerprint(self._path)
+        return file_fingerprint(self._path) + ":" + self._settings.fingerprint()
 
     @property
     def frames_skipped(self) -> int:
@@ -73,8 +138,17 @@ class VideoPerception:
         warm = max(0, start - WARMUP_FRAMES)
         from edge_agent.pipeline.perception import Perception, PerceptionConfig
 
+        s = self._settings
+        config = PerceptionConfig(
+            detector="classical" if self._model is None else "onnx",
+            roi=self._roi,
+            detection_threshold=s.threshold,
+            batch_size=s.batch_size,
+            luma_levels=self._video.luma_levels,
+        )
+        session, card = (None, None) if self._model is None else (self._model.session, self._model.card)
         try:
-            perception = Perception(self._camera, PerceptionConfig(luma_levels=self._video.luma_levels))
+            perception = Perception(self._camera, config, session=session, card=card)
         except ConfigError as exc:  # a camera that sees no road: say which file describes it
             raise ConfigError(f"{self._camera_name}: {exc}") from None
         # The classical detector reads brightness only: the decoder's luma plane, without colour conversion.

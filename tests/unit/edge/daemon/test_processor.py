@@ -20,9 +20,9 @@ from .helpers import make_config, make_upload, write_config, write_recording
 
 
 def _fake_process_recording(calls):
-    def process_recording(video, gnss, camera, osm_source, config, *, resume=None, on_progress=None):
+    def process_recording(video, gnss, camera, osm_source, config, *, resume=None, on_progress=None, perception=None):
         calls.append({"video": video, "gnss": gnss, "camera": camera, "osm": osm_source, "config": config,
-                      "resume": resume})  # fmt: skip
+                      "resume": resume, "perception": perception})  # fmt: skip
         start = 0 if resume is None else resume.chunk_index + 1
         for i in range(start, 3):
             if on_progress is not None:
@@ -114,3 +114,55 @@ def test_thin_route_keeps_spacing_and_the_end():
     thin = thin_route(pts, spacing_m=50)
     assert thin[0] == pts[0] and thin[-1] == pts[-1] and 15 <= len(thin) <= 18
     assert thin_route([(float("nan"), 1.0)]) == []
+
+
+def test_the_detector_settings_reach_the_pipeline(tmp_path, monkeypatch):
+    from edge_agent.sources.perceived_video import PerceptionSettings
+
+    monkeypatch.setattr(PipelineProcessor, "_make_osm_source", staticmethod(lambda config: "OSM"))
+    calls: list[dict[str, object]] = []
+    monkeypatch.setattr(processing, "process_recording", _fake_process_recording(calls))
+    perception = {"threshold": 0.6, "roi_top_px": 40, "roi_bottom_px": 500}
+    cfg = make_config(tmp_path, processing={"perception": perception})
+    d = write_recording(cfg.recordings.dir, "rec")
+    rec = inspect(d, cfg.recordings, time.time())
+    assert isinstance(rec, Recording)
+    list(PipelineProcessor(cfg).process(rec, resume=None, on_progress=lambda *a: None))
+    assert calls[0]["perception"] == PerceptionSettings(threshold=0.6, roi_top_px=40.0, roi_bottom_px=500.0)
+
+
+def test_a_model_is_found_next_to_the_config_and_loaded_at_start(tmp_path, monkeypatch, capsys):
+    from edge_agent.daemon.config import load_config
+    from tests.unit.edge.perception.onnx_graphs import const_model
+    from tests.unit.edge.perception.test_onnx_backend import _clrnet_pred
+
+    monkeypatch.setattr(PipelineProcessor, "_make_osm_source", staticmethod(lambda config: "OSM"))
+    path = write_config(tmp_path, "http://127.0.0.1:9", processing={"perception": {"model": "models/lanes.onnx"}})
+    assert main(["run", "--config", str(path), "--check"]) == 1
+    err = capsys.readouterr().err
+    assert f"processing.perception: model {tmp_path / 'models' / 'lanes.onnx'}: no such file" in err, err
+    (tmp_path / "models").mkdir()
+    const_model(tmp_path / "models" / "lanes.onnx", [1, 3, 320, 800], {"pred": _clrnet_pred()})
+    assert main(["run", "--config", str(path), "--check"]) == 1
+    assert "no model card next to it" in capsys.readouterr().err
+    (tmp_path / "models" / "lanes.lane.yaml").write_text("family: clrnet\n")
+    assert main(["run", "--config", str(path), "--check"]) == 0
+    settings = PipelineProcessor(load_config(path))._perception
+    assert settings.model == tmp_path / "models" / "lanes.onnx" and settings.threshold == 0.75
+
+
+@pytest.mark.parametrize(
+    ("perception", "message"),
+    [
+        ({"threshold": 2}, "processing.perception.threshold"),
+        ({"batch_size": 0}, "processing.perception.batch_size"),
+        ({"roi_bottom_px": float("nan")}, "processing.perception.roi_bottom_px"),
+        ({"detector": "onnx"}, "unknown key 'processing.perception.detector'"),
+        ({"card": "c.yaml"}, "processing.perception: a model card needs its model"),
+        ({"model": "m.onnx", "roi_bottom_px": 500}, "processing.perception: the ROI rows bound what the classical"),
+    ],
+)
+def test_detector_settings_mistakes_name_the_key(tmp_path, monkeypatch, perception, message):
+    monkeypatch.setattr(PipelineProcessor, "_make_osm_source", staticmethod(lambda config: "OSM"))
+    with pytest.raises(ConfigError, match=message):
+        PipelineProcessor(make_config(tmp_path, processing={"perception": perception}))

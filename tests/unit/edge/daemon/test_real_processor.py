@@ -20,6 +20,7 @@ from edge_agent.mapcache.tiling import lonlat_to_tile
 from edge_agent.processing import ProcessingConfig, process_recording
 from edge_agent.sources.gnss import read_gnss
 from edge_agent.sources.osm import OsmFile
+from tests.unit.edge.short_drive import simulate_short_drive
 
 from .helpers import VEHICLE, make_config, read_state, wait_for, write_config
 from .standin import StandinCloud
@@ -31,12 +32,7 @@ OPTIONS = {"chunk_frames": 100, "seed": 7}
 
 @pytest.fixture(scope="module")
 def sim_drive(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("sim")
-    cmd = [sys.executable, "-m", "edge_agent", "simulate", "--drives", "1", "--seed", "3", "--scale", "0.25",
-           "--max-frames", "300", "--quiet", "--out", str(out)]  # fmt: skip
-    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
-    return Path(out)
+    return simulate_short_drive(tmp_path_factory.mktemp("sim"), max_frames=300)
 
 
 def _run_cli(cfg_path: Path) -> subprocess.Popen[str]:

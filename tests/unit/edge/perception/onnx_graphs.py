@@ -39,3 +39,22 @@ def const_model(
     onnx.checker.check_model(model)
     path.write_bytes(model.SerializeToString())
     return path
+
+
+def clrnet_ground_lines(camera, offsets: list[float], score: float = 0.9, cut: float = 0.5) -> np.ndarray:
+    """A CLRNet ``pred`` tensor whose lanes are the ground lines ``y = c`` (m, vehicle frame) of ``offsets``
+    as ``camera`` sees them, for a card that crops the top ``cut`` of the frame; every other prior is
+    background."""
+    rows = np.arange(72)
+    v = camera.height * (cut + (1 - rows / 71) * (1 - cut))  # source row of each model row
+    pred = np.zeros((1, 192, 78), np.float32)
+    pred[0, :, 0:2] = (3.0, -3.0)
+    xs = np.linspace(2.0, 200.0, 4000)
+    for k, c in enumerate(offsets):
+        # The column where the ground line y = c crosses each of those rows.
+        px = camera.vehicle_to_image(np.column_stack([xs, np.full_like(xs, c)]))
+        u = np.interp(v, px[::-1, 1], px[::-1, 0])
+        pred[0, k, 0:2] = (0.0, float(np.log(score / (1 - score))))
+        pred[0, k, 5] = 1.0
+        pred[0, k, 6:] = u / camera.width
+    return pred

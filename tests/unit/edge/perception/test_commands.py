@@ -137,6 +137,20 @@ def test_detect_with_an_onnx_model(road_image, tmp_path, capsys):
     assert [ln["confidence"] for ln in lanes] == [0.95, 0.8]
 
 
+def test_detect_reads_only_the_roi_rows(road_image, camera_file, tmp_path, capsys):
+    # Rows below 600 are the nearest few metres: without them the four lines are still there.
+    assert main(["detect", str(road_image), "--camera", str(camera_file), "--json", "--roi-bottom", "600"]) == 0
+    assert len(json.loads(capsys.readouterr().out)[0]["lanes"]) == 4
+    err = _one_line_error(["detect", str(road_image), "--camera", str(camera_file), "--roi-top", "700"], capsys)
+    assert "sees no usable road area" in err and "the ROI's image rows" in err
+    err = _one_line_error(["detect", str(road_image), "--roi-top", "500", "--roi-bottom", "400"], capsys)
+    assert "--roi-top/--roi-bottom: ROI rows 500..400 are empty" in err
+    model = tmp_path / "m.onnx"
+    err = _one_line_error(["detect", str(road_image), "--model", str(model), "--roi-bottom", "600"], capsys)
+    assert "a model reads the crop of its card" in err
+    assert "--card needs --model" in _one_line_error(["detect", str(road_image), "--card", "c.yaml"], capsys)
+
+
 @pytest.mark.slow
 def test_calibrate_chessboard_on_the_udacity_photos(data_dir, tmp_path, capsys):
     photos = sorted(str(p) for p in (data_dir / "udacity_advanced_lane_lines" / "camera_cal").glob("*.jpg"))

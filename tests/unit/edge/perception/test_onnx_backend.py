@@ -13,7 +13,7 @@ from edge_agent.pipeline.onnx.card import ModelCard
 from edge_agent.pipeline.onnx.detector import OnnxLaneDetector
 from edge_agent.pipeline.onnx.preprocess import input_geometry, preprocess
 from edge_agent.sources.model import load_lane_model
-from tests.unit.edge.perception.onnx_graphs import const_model
+from tests.unit.edge.perception.onnx_graphs import clrnet_ground_lines, const_model
 
 pytestmark = pytest.mark.onnx
 FRAME = np.zeros((590, 1640, 3), np.uint8)
@@ -258,18 +258,7 @@ def test_model_lanes_become_tracked_vehicle_frame_boundaries(tmp_path: Path):
     from tests.unit.edge.perception.synthetic_road import SMALL_CAMERA as cam
 
     cut = 0.5  # the model sees the lower half of the 960x720 frame
-    rows = np.arange(72)
-    v = cam.height * (cut + (1 - rows / 71) * (1 - cut))  # source row of each model row
-    pred = np.zeros((1, 192, 78), np.float32)
-    pred[0, :, 0:2] = (3.0, -3.0)
-    for k, c in enumerate((1.825, -1.825)):
-        # The column where the ground line y = c crosses each of those rows.
-        xs = np.linspace(2.0, 200.0, 4000)
-        px = cam.vehicle_to_image(np.column_stack([xs, np.full_like(xs, c)]))
-        u = np.interp(v, px[::-1, 1], px[::-1, 0])
-        pred[0, k, 0:2] = _logit(0.9)
-        pred[0, k, 5] = 1.0
-        pred[0, k, 6:] = u / cam.width
+    pred = clrnet_ground_lines(cam, [1.825, -1.825], score=0.9, cut=cut)
     model = const_model(tmp_path / "m.onnx", [1, 3, 320, 800], {"pred": pred})
     card = _write_card(tmp_path / "m.lane.json", {"family": "clrnet", "input": {"roi": {"cut_top_frac": cut}}})
     lm = load_lane_model(model, card)
