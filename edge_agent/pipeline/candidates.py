@@ -109,7 +109,7 @@ def candidates_of_map(
 ) -> tuple[Candidates, FloatArray, RidgeMap]:
     r, valid = ridge.r, ridge.valid
     if thresholds is None or thresholds.shape != (len(r), 1):
-        thresholds = _thresholds(r, valid, config) if valid.any() else np.full((len(r), 1), np.inf)
+        thresholds = row_thresholds(r, valid, config) if valid.any() else np.full((len(r), 1), np.inf)
     return _extract(grid, r, ridge.side, valid, thresholds, config), thresholds, ridge
 
 
@@ -145,7 +145,7 @@ def _extract(
     return Candidates(grid.xs[rows].astype(np.float64), y, rows.astype(np.int64), weight)
 
 
-def _thresholds(r: npt.NDArray[np.float32], valid: npt.NDArray[np.bool_], config: CandidateConfig) -> FloatArray:
+def row_thresholds(r: npt.NDArray[np.float32], valid: npt.NDArray[np.bool_], config: CandidateConfig) -> FloatArray:
     """Per-row detection threshold: ``noise_factor`` robust standard deviations of the response.
 
     The noise level (1.4826 × the median absolute deviation) is taken per band of rows, because texture

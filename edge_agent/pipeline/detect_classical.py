@@ -40,12 +40,14 @@ from edge_agent.pipeline.parabola import (
 from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
 from edge_agent.pipeline.raised_markers import (
     MarkerConfig,
+    follows,
     marker_lines,
     markers_along,
     paired_lines,
     same_line_marked,
     spot_response,
 )
+from edge_agent.pipeline.slab_joints import JointConfig, joint_lines
 from edge_agent.pipeline.types import ParabolicBoundary
 
 
@@ -59,6 +61,7 @@ class ClassicalConfig:
     search: SearchConfig = field(default_factory=SearchConfig)
     fill_in: FillInConfig = field(default_factory=FillInConfig)
     markers: MarkerConfig = field(default_factory=MarkerConfig)
+    joints: JointConfig = field(default_factory=JointConfig)
     strategy: str = "parallel"  # "parallel": shape search + MSAC per corridor; "sequential": plain MSAC
     seed: int = 0
     luma_levels: tuple[int, int] = FULL_RANGE  # black and white of single-channel frames (video luma: 16, 235)
@@ -200,7 +203,8 @@ class ClassicalDetector:
         return out
 
     def _raised_markers(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
-        """Lines of raised markers where the lane-width prior says a boundary is missing and none was found."""
+        """Lines of raised markers, and slab joints, where the lane-width prior says a boundary is missing
+        and none was found."""
         cfg = self.config
         bs = cfg.boundary_set
         reliable = [*known, *self._reliable(fits)]
@@ -213,8 +217,11 @@ class ClassicalDetector:
         shape = road_shape(reliable, (0.0, 0.0, 0.0))
         grey, sep = self._last_grey, bs.min_separation
         lines = marker_lines(self.grid, grey, shape, self._row_length, cfg.markers, cfg.fit, sep)
+        if cfg.joints.enabled:
+            lines += joint_lines(self.grid, grey, shape, self._row_length, cfg.candidates, cfg.joints, cfg.fit, sep)
         out = list(fits)
         floor = cfg.markers.replaces_below
+        half = cfg.fit.approx_boundary_width / 2
         for line in heading_agreement(lines, bs, reliable) if reliable else lines:
             if any(_conflict(line, k, bs) for k in known):
                 continue
@@ -223,12 +230,17 @@ class ClassicalDetector:
             rivals = [f for f in out if _conflict(line, f, bs)]
             if all(confidence(f, bs, self.row_sigma) < floor for f in rivals):
                 out = [f for f in out if not any(f is r for r in rivals)] + [line]
-            else:
-                half = cfg.fit.approx_boundary_width / 2
-                out = [
-                    same_line_marked(f, line, bs, half, self.row_sigma) if any(f is r for r in rivals) else f
-                    for f in out
-                ]
+                continue
+            kept: list[Fitted] = []
+            for f in out:
+                marked = same_line_marked(f, line, bs, half, self.row_sigma) if any(f is r for r in rivals) else f
+                # The same line, found faintly by the sensitive pass beside what the search found (a
+                # bright band along a joint whose dots are on the joint): the search's line takes its place.
+                if marked is not f and f.cap < 1.0 and not follows(f, line, cfg.markers.points.point_window):
+                    marked = line
+                if not any(marked is k for k in kept):
+                    kept.append(marked)
+            out = kept
         return sorted(out, key=lambda f: -float(f.params[2]))
 
     def _fit_corridors(

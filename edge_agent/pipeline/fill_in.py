@@ -25,6 +25,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -122,6 +123,65 @@ def line_profile(grid: GroundGrid, response: Response, shape: Shape, us: FloatAr
     count = seen.sum(axis=0)
     total = np.where(seen, vals, 0.0).sum(axis=0)
     return np.asarray(np.where(count >= max(min_rows, 1), total / np.maximum(count, 1), np.nan))
+
+
+class LineSearch(Protocol):
+    """The settings of a search across the whole window for lines of one kind of evidence."""
+
+    @property
+    def heading_fan(self) -> float: ...  # rad either side of the road shape's heading
+    @property
+    def heading_step(self) -> float: ...
+    @property
+    def min_rows_seen(self) -> int: ...  # grid rows a profile must cover to count
+    @property
+    def min_significance(self) -> float: ...  # robust deviations of the best heading's profile peak
+    @property
+    def points(self) -> FillInConfig: ...  # how a found line's points are taken and fitted
+
+
+def searched_lines(
+    grid: GroundGrid,
+    response: Response,
+    shape: Shape,
+    row_length: FloatArray,
+    search: LineSearch,
+    fit: FitConfig,
+    min_separation: float,
+) -> list[tuple[Fitted, float]]:
+    """The boundaries a search across the whole window finds, with their significance, strongest first.
+
+    The response is averaged along the road ``shape`` at every offset and at every heading of a fan;
+    per offset the best heading counts.  Peaks ``min_significance`` robust deviations above the
+    median, at least ``min_separation`` apart, become boundaries through the strongest cells near
+    them (:func:`boundary_at`).  Offsets whose straight-ahead line crosses fewer than
+    ``min_rows_seen`` rows the filter sees do not count, at any heading.
+    """
+    us = np.arange(-float(grid.ys[0]), float(grid.ys[0]) + 1e-9, grid.dy)
+    a, b, k = shape
+    headings = b + np.arange(-search.heading_fan, search.heading_fan + 1e-9, search.heading_step)
+    counted = np.isfinite(line_profile(grid, response, shape, us, search.min_rows_seen))
+    sig = np.stack([
+        robust_significance(np.where(counted, line_profile(grid, response, (a, h, k), us), np.nan))
+        for h in headings
+    ])  # fmt: skip
+    best = np.argmax(sig, axis=0)
+    top = sig[best, np.arange(len(us))]
+    taken: list[float] = []
+    found: list[tuple[Fitted, float]] = []
+    for i in np.argsort(-top):
+        s = float(top[i])
+        if s < search.min_significance:
+            break
+        u = float(us[i])
+        if any(abs(u - t) < min_separation for t in taken):
+            continue
+        taken.append(u)
+        line_shape = (a, float(headings[best[i]]), k)
+        boundary = boundary_at(grid, response, line_shape, u, row_length, search.points, fit)
+        if boundary is not None:
+            found.append((boundary, s))
+    return found
 
 
 def robust_significance(profile: FloatArray, min_values: int = 20) -> FloatArray:

@@ -38,6 +38,11 @@ streaks as strongly as to the dots, so the candidates never make a line of them.
    needs two anchors of 0.75, which a road marked only with dots never has).  A partner's own
    confidence counts, not what a pair lent it, so support does not chain.
 
+The joints between concrete slabs (:mod:`edge_agent.pipeline.slab_joints`) are searched in the same
+place and held to the same rules: capped, marked, paired.  Where a searched line is the same line as a
+fit of the sensitive pass but its points do not lie on that fit (:func:`follows`), the fit is
+something beside the line (a bright band along a joint) and the searched line takes its place.
+
 Pure array code over the bird's-eye grid; the detector runs it only on full searches that leave a
 lane boundary missing, and step 4 on boundaries of sparse support.
 """
@@ -56,9 +61,9 @@ from edge_agent.pipeline.fill_in import (
     FillInConfig,
     Response,
     Shape,
-    boundary_at,
     line_profile,
     robust_significance,
+    searched_lines,
     significance_cap,
 )
 from edge_agent.pipeline.parabola import FitConfig
@@ -149,33 +154,11 @@ def marker_lines(
 ) -> list[Fitted]:
     """Boundaries made of raised markers in one grid image, strongest first."""
     response = spot_response(grid, grey, shape, config)
-    y_half = float(grid.ys[0])
-    us = np.arange(-y_half, y_half + 1e-9, grid.dy)
-    a, b, k = shape
-    headings = b + np.arange(-config.heading_fan, config.heading_fan + 1e-9, config.heading_step)
-    # Offsets whose straight-ahead line crosses enough rows the filter sees count, at every heading.
-    counted = np.isfinite(line_profile(grid, response, shape, us, config.min_rows_seen))
-    sig = np.stack([
-        robust_significance(np.where(counted, line_profile(grid, response, (a, h, k), us), np.nan))
-        for h in headings
-    ])  # fmt: skip
-    best = np.argmax(sig, axis=0)
-    top = sig[best, np.arange(len(us))]
-    found: list[Fitted] = []
-    taken: list[float] = []
-    for i in np.argsort(-top):
-        s = float(top[i])
-        if s < config.min_significance:
-            break
-        u = float(us[i])
-        if any(abs(u - t) < min_separation for t in taken):
-            continue
-        taken.append(u)
-        line_shape = (a, float(headings[best[i]]), k)
-        boundary = boundary_at(grid, response, line_shape, u, row_length, config.points, fit)
-        if boundary is not None and _enough_markers(np.unique(boundary.support.x), config):
-            found.append(replace(boundary, cap=config.confidence_cap(s), marked=marked_length(boundary, config)))
-    return found
+    return [
+        replace(line, cap=config.confidence_cap(s), marked=marked_length(line, config))
+        for line, s in searched_lines(grid, response, shape, row_length, config, fit, min_separation)
+        if _enough_markers(np.unique(line.support.x), config)
+    ]
 
 
 def _enough_markers(x: FloatArray, config: MarkerConfig) -> bool:
@@ -262,6 +245,11 @@ def same_line_marked(
     if apart > half_width or turn > bs.grid_heading:
         return fit
     return replace(fit, marked=max(line.marked, fit.covered_length()))
+
+
+def follows(fit: Fitted, line: Fitted, tolerance: float) -> bool:
+    """Whether ``line``'s own points lie on ``fit``: their median distance from it is within ``tolerance``."""
+    return float(np.median(np.abs(fit.lateral(line.support.x) - line.support.y))) <= tolerance
 
 
 def _apart_and_turn(a: Fitted, b: Fitted) -> tuple[float, float]:

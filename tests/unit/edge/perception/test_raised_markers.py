@@ -229,8 +229,11 @@ def test_only_the_same_line_is_marked():
 def test_headings_are_judged_against_the_boundaries_that_remain(data_dir):
     """TuSimple clips/0313-1/14900: until the marker lines replace it, a vehicle's edge across the lanes
     is the only other long line, and the outer-right line (2.8 m of paint) runs 0.2 rad off it.  Judged
-    against the lines of dots that take its place, it is parallel: 0.61 with the lane grid, not 0.50."""
+    against the lines of dots and joints that take its place, it is parallel: no heading penalty."""
     camera, image, label = _frame_4(data_dir)
     (outer,) = [line for line in _label_lines(camera, label) if line[0] < -4.0]
-    (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, outer)]
-    assert found.confidence > 0.55
+    detector = ClassicalDetector(camera)
+    fits = detector.fit_supported(detector.candidates(image), np.random.default_rng(0))
+    (found,) = [f for f in fits if all(abs(float(f.lateral(np.array(x))) - (outer[0] + outer[1] * x)) < 0.3
+                                       for x in (10.0, 20.0))]  # fmt: skip
+    assert found.agreement == 1.0

@@ -137,10 +137,11 @@ def test_tusimple_frames(data_dir):
         per_frame = " ".join(f"{f.accuracy:.2f}" for f in r.frames)
         print(f"TuSimple (6 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}", per_frame)
     strict, loose = scores[0.75], scores[0.5]
-    # 0.752: frame 4's pair of dot lines counts, and frame 5's line of dots seen twice
-    assert strict.accuracy >= 0.73 and strict.fp <= 0.05
-    assert loose.accuracy >= 0.82 and loose.fn <= 0.23  # 0.844: and its third line of dots
-    assert scores[0.0].accuracy >= 0.83  # every detection kept: the ceiling of any confidence (0.854 today)
+    # 0.847: frame 4's pair of dot lines and its far-left joint count, and frame 5's host lines (a line
+    # of dots seen twice, and a joint in place of the bright band beside it)
+    assert strict.accuracy >= 0.83 and strict.fp <= 0.05
+    assert loose.accuracy >= 0.86 and loose.fn <= 0.18  # 0.876
+    assert scores[0.0].accuracy >= 0.88  # every detection kept: the ceiling of any confidence (0.897 today)
 
 
 def test_development_frames(data_dir):
