@@ -226,6 +226,20 @@ def test_only_the_same_line_is_marked():
     assert same_line_marked(strong, dots, bs, 0.25).marked is None
 
 
+def test_a_line_follows_a_fit_when_its_own_points_lie_on_it():
+    from edge_agent.pipeline.boundary_set import Fitted
+    from edge_agent.pipeline.parabola import PointSet
+    from edge_agent.pipeline.raised_markers import follows
+
+    def line(c: float, heading: float = 0.0) -> Fitted:
+        xs = np.arange(8.0, 24.0, 2.0)
+        return Fitted(np.array([0.0, heading, c]), PointSet.from_xy(np.column_stack([xs, c + heading * xs])))
+
+    fit = line(1.8)
+    assert follows(fit, line(1.9), 0.15) and not follows(fit, line(2.0), 0.15)
+    assert not follows(fit, line(1.8, heading=0.02), 0.15)  # 0.3 m off at the middle of its points
+
+
 def test_headings_are_judged_against_the_boundaries_that_remain(data_dir):
     """TuSimple clips/0313-1/14900: until the marker lines replace it, a vehicle's edge across the lanes
     is the only other long line, and the outer-right line (2.8 m of paint) runs 0.2 rad off it.  Judged
