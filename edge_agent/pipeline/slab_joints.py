@@ -16,8 +16,9 @@ are, and held to the same rules:
    ``max_confidence``, below the detection threshold), and they count as lines that were searched for
    (``marked`` with their own length): alone they stay below 0.75, and a joint one lane width from
    another boundary, parallel to it, passes as a pair (``paired_lines``).  A tyre track lies about a
-   metre from a lane line, so it conflicts with the line where that is found, and pairs with nothing
-   one lane away.
+   metre from a lane line: where the line is found, the track conflicts with it (the lane-width prior's
+   2 m), and a joint goes only where no paint is.  Where the line is not found, a track a lane width
+   from another boundary could pass; on the sample frames none does.
 
 The detector runs the search only on full searches where the lane-width prior says a boundary is missing.
 """
