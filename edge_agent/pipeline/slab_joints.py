@@ -32,10 +32,9 @@ import numpy.typing as npt
 
 from edge_agent.pipeline.birdseye import GroundGrid
 from edge_agent.pipeline.boundary_set import Fitted
-from edge_agent.pipeline.candidates import CandidateConfig, marking_width_cells, row_thresholds
+from edge_agent.pipeline.candidates import CandidateConfig, ridge_map, row_thresholds
 from edge_agent.pipeline.fill_in import FillInConfig, Response, Shape, searched_lines, significance_cap
 from edge_agent.pipeline.parabola import FitConfig
-from edge_agent.pipeline.ridge import best_ridge_and_side
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,9 +60,10 @@ def valley_response(
     grid: GroundGrid, grey: npt.NDArray[np.uint8], candidates: CandidateConfig, config: JointConfig
 ) -> Response:
     """The ridge filter's response to dark lines (on ``255 − grey``), in noise units, capped (-1: cannot look)."""
-    widths = sorted({marking_width_cells(grid, w) for w in config.widths_m})
-    r, _ = best_ridge_and_side(np.asarray(255 - grey, dtype=np.uint8), widths, candidates.along_rows)
-    valid = grid.valid_with_sides(widths[-1])
+    valley = ridge_map(
+        grid, np.asarray(255 - grey, dtype=np.uint8), replace(candidates, marking_widths_m=config.widths_m)
+    )
+    r, valid = valley.r, valley.valid
     noise = row_thresholds(r, valid, candidates) / candidates.noise_factor if valid.any() else np.ones((len(r), 1))
     return Response.from_ridge(r, noise, valid, config.z_cap)
 
