@@ -40,11 +40,10 @@ from edge_agent.pipeline.parabola import (
 from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
 from edge_agent.pipeline.raised_markers import (
     MarkerConfig,
-    follows,
     marker_lines,
     markers_along,
     paired_lines,
-    same_line_marked,
+    same_line_kept,
     spot_response,
 )
 from edge_agent.pipeline.slab_joints import JointConfig, joint_lines
@@ -231,15 +230,12 @@ class ClassicalDetector:
             if all(confidence(f, bs, self.row_sigma) < floor for f in rivals):
                 out = [f for f in out if not any(f is r for r in rivals)] + [line]
                 continue
+            tolerance = cfg.markers.points.point_window
             kept: list[Fitted] = []
             for f in out:
-                marked = same_line_marked(f, line, bs, half, self.row_sigma) if any(f is r for r in rivals) else f
-                # The same line, found faintly by the sensitive pass beside what the search found (a
-                # bright band along a joint whose dots are on the joint): the search's line takes its place.
-                if marked is not f and f.cap < 1.0 and not follows(f, line, cfg.markers.points.point_window):
-                    marked = line
-                if not any(marked is k for k in kept):
-                    kept.append(marked)
+                g = same_line_kept(f, line, bs, half, tolerance, self.row_sigma) if any(f is r for r in rivals) else f
+                if not any(g is k for k in kept):  # the line, once, where it took the place of two rivals
+                    kept.append(g)
             out = kept
         return sorted(out, key=lambda f: -float(f.params[2]))
 

@@ -40,8 +40,8 @@ streaks as strongly as to the dots, so the candidates never make a line of them.
 
 The joints between concrete slabs (:mod:`edge_agent.pipeline.slab_joints`) are searched in the same
 place and held to the same rules: capped, marked, paired.  Where a searched line is the same line as a
-fit of the sensitive pass but its points do not lie on that fit (:func:`follows`), the fit is
-something beside the line (a bright band along a joint) and the searched line takes its place.
+fit of the sensitive pass but its points do not lie on that fit, the fit is something beside the
+line (a bright band along a joint) and the searched line takes its place (:func:`same_line_kept`).
 
 Pure array code over the bird's-eye grid; the detector runs it only on full searches that leave a
 lane boundary missing, and step 4 on boundaries of sparse support.
@@ -245,6 +245,27 @@ def same_line_marked(
     if apart > half_width or turn > bs.grid_heading:
         return fit
     return replace(fit, marked=max(line.marked, fit.covered_length()))
+
+
+def same_line_kept(
+    fit: Fitted,
+    line: Fitted,
+    bs: BoundarySetConfig,
+    half_width: float,
+    tolerance: float,
+    sigma: FloatArray | None = None,
+) -> Fitted:
+    """What stays of ``fit`` where a searched ``line`` (of markers, or a joint) conflicts with it.
+
+    Not the same line: ``fit`` as it is.  The same line (:func:`same_line_marked`): ``fit`` marked,
+    keeping its geometry, unless the sensitive pass found it (capped) and the line's own points do not
+    lie on it (:func:`follows`, within ``tolerance``): then the fit is something beside the line (a
+    bright band along a joint whose dots are on the joint), and ``line`` takes its place.
+    """
+    marked = same_line_marked(fit, line, bs, half_width, sigma)
+    if marked is not fit and fit.cap < 1.0 and not follows(fit, line, tolerance):
+        return line
+    return marked
 
 
 def follows(fit: Fitted, line: Fitted, tolerance: float) -> bool:

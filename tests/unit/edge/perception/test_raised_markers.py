@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 import edge_agent.pipeline.detect_classical as detect_classical
+import edge_agent.pipeline.raised_markers as raised_markers
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, paired_lines, spot_response
 from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
@@ -201,7 +202,7 @@ def test_a_faint_line_the_marker_search_also_finds_is_a_line_of_markers(data_dir
     (host_left,) = [line for line in _label_lines(camera, label) if 0.0 < line[0] < 2.5]
     (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
     assert found.confidence >= 0.75
-    monkeypatch.setattr(detect_classical, "same_line_marked", lambda fit, *args: fit)
+    monkeypatch.setattr(raised_markers, "same_line_marked", lambda fit, *args: fit)
     (alone,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
     assert 0.5 <= alone.confidence < 0.75 and alone.c == found.c  # the same fit, less sure
 

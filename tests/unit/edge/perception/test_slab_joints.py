@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import edge_agent.pipeline.detect_classical as detect_classical
+import edge_agent.pipeline.raised_markers as raised_markers
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.slab_joints import JointConfig, joint_lines, valley_response
 from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, Marking, Road, four_lines, render
@@ -96,6 +97,6 @@ def test_a_joint_takes_the_place_of_a_faint_band_beside_it(data_dir, monkeypatch
     (host_right,) = [line for line in _label_lines(camera, label) if -2.5 < line[0] < 0.0]
     (found,) = [b for b in _detect(camera, image) if _on(b, host_right)]
     assert found.confidence >= 0.75
-    monkeypatch.setattr(detect_classical, "follows", lambda *a: True)  # the band kept, marked by the joint
+    monkeypatch.setattr(raised_markers, "follows", lambda *a: True)  # the band kept, marked by the joint
     kept = [b for b in _detect(camera, image) if -2.5 < b.c < 0.0]
     assert len(kept) == 1 and not _on(kept[0], host_right)
