@@ -9,12 +9,15 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from edge_agent.errors import SourceError
+
+if TYPE_CHECKING:
+    from edge_agent.sources.perceived_video import PerceptionSettings
 
 
 def read_image(path: str | Path) -> npt.NDArray[np.uint8]:
@@ -73,7 +76,7 @@ def check_detector_arguments(args: argparse.Namespace, onnx: bool) -> None:
         )
 
 
-def perception_settings(args: argparse.Namespace) -> Any:
+def perception_settings(args: argparse.Namespace) -> PerceptionSettings:
     """``process``'s detector options as the :class:`PerceptionSettings` of a recorded drive."""
     from edge_agent.sources.perceived_video import PerceptionSettings
 

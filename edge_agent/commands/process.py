@@ -13,6 +13,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from edge_agent.commands._perception_io import add_detector_arguments
+
     parser.add_argument("--video", type=Path, required=True, help="the drive's video (any file OpenCV reads)")
     parser.add_argument(
         "--gps", type=Path, required=True, help="GNSS log: GPX, NMEA 0183, CSV t,lat,lon,alt or GoPro MP4"
@@ -35,8 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--overwrite", action="store_true", help="replace the upload bodies an earlier run left in --out"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress display")
-    from edge_agent.commands._perception_io import add_detector_arguments
-
     add_detector_arguments(parser.add_argument_group("lane detector (default: classical, no weights)"))
 
 

@@ -11,12 +11,15 @@ import math
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from edge_agent.daemon.config import DaemonConfig
 from edge_agent.daemon.recordings import Recording
 from edge_agent.errors import ConfigError, ModelError
 from edge_agent.uplink.wire import LaneUpload
+
+if TYPE_CHECKING:
+    from edge_agent.sources.perceived_video import PerceptionSettings
 
 ProgressFn = Callable[[int, int, str], None]  # (units done, units total, stage) — frames, for the pipeline
 ROUTE_SPACING_M = 50.0
@@ -87,7 +90,7 @@ class PipelineProcessor:
         self._perception = self._perception_settings(config)
 
     @staticmethod
-    def _perception_settings(config: DaemonConfig) -> Any:
+    def _perception_settings(config: DaemonConfig) -> PerceptionSettings:
         """The detector settings, with the model loaded once now: a bad model stops the daemon (and
         ``run --check``) before any recording is taken."""
         from edge_agent.sources.model import load_lane_model
