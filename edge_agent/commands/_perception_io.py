@@ -58,6 +58,12 @@ def add_detector_arguments(parser: argparse._ActionsContainer) -> None:
     parser.add_argument(
         "--roi-bottom", type=float, metavar="PX", help="ignore image rows below this one (bonnet; classical detector)"
     )
+    parser.add_argument(
+        "--mask",
+        type=Path,
+        metavar="MASK.png",
+        help="an image the size of the frames, black where not to look (bonnet, timestamp; classical detector)",
+    )
 
 
 def check_detector_arguments(args: argparse.Namespace, onnx: bool) -> None:
@@ -74,6 +80,13 @@ def check_detector_arguments(args: argparse.Namespace, onnx: bool) -> None:
             "--roi-top/--roi-bottom bound what the classical detector reads; a model reads the crop of its card "
             "(input.roi)"
         )
+    if onnx and args.mask is not None:
+        raise ConfigError("--mask hides pixels from the classical detector; a model reads the crop of its card")
+
+
+def roi_options(args: argparse.Namespace) -> str:
+    """The options that shape the classical detector's ROI, as the prefix of its errors."""
+    return "--roi-top/--roi-bottom" + ("/--mask" if args.mask is not None else "")
 
 
 def perception_settings(args: argparse.Namespace) -> PerceptionSettings:
@@ -83,5 +96,5 @@ def perception_settings(args: argparse.Namespace) -> PerceptionSettings:
     check_detector_arguments(args, onnx=args.model is not None)
     return PerceptionSettings(
         model=args.model, card=args.card, threshold=args.threshold, batch_size=args.batch_size,
-        roi_top_px=args.roi_top, roi_bottom_px=args.roi_bottom,
+        roi_top_px=args.roi_top, roi_bottom_px=args.roi_bottom, mask=args.mask,
     )  # fmt: skip

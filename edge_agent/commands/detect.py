@@ -47,14 +47,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _roi(args: argparse.Namespace, width: int, height: int) -> Any:
+    from edge_agent.commands._perception_io import roi_options
+    from edge_agent.errors import ConfigError
     from edge_agent.pipeline.birdseye import Roi
+    from edge_agent.sources.image_mask import read_mask
 
+    mask = None if args.mask is None else read_mask(args.mask, (width, height))
     try:
-        return Roi.image_rows(width, height, args.roi_top, args.roi_bottom)
+        return Roi.image_rows(width, height, args.roi_top, args.roi_bottom, mask)
     except ValueError as exc:
-        from edge_agent.errors import ConfigError
-
-        raise ConfigError(f"--roi-top/--roi-bottom: {exc}") from None
+        raise ConfigError(f"{roi_options(args)}: {exc}") from None
 
 
 def _cameras(args: argparse.Namespace, images: dict[str, Any]) -> tuple[dict[tuple[int, int], Any], list[str]]:

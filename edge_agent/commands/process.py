@@ -70,7 +70,7 @@ def _finite(value: float, option: str, *, positive: bool = False) -> float:
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from edge_agent.commands._perception_io import perception_settings
+    from edge_agent.commands._perception_io import perception_settings, roi_options
     from edge_agent.errors import ConfigError
     from edge_agent.output import check_folder, make_folder, remove_file, write_atomic
     from edge_agent.processing import ProcessingConfig, RoadSource, process_recording
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         perception.roi(camera)
     except ConfigError as exc:
-        raise ConfigError(f"--roi-top/--roi-bottom: {exc}") from None
+        raise ConfigError(f"{roi_options(args)}: {exc}") from None
     fps = camera.fps
     config = ProcessingConfig(
         vehicle_id=args.vehicle_id,

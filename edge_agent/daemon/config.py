@@ -122,6 +122,7 @@ class PerceptionSection(_Section):
     batch_size: Annotated[int, Field(ge=1)] = 1
     roi_top_px: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
     roi_bottom_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    mask: ConfigPath | None = None  # black where the classical detector must not look (edge_agent.sources.image_mask)
 
 
 class ProcessingConfig(_Section):

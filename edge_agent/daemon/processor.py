@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from edge_agent.daemon.config import DaemonConfig
 from edge_agent.daemon.recordings import Recording
-from edge_agent.errors import ConfigError, ModelError
+from edge_agent.errors import ConfigError, ModelError, SourceError
 from edge_agent.uplink.wire import LaneUpload
 
 if TYPE_CHECKING:
@@ -93,14 +93,19 @@ class PipelineProcessor:
     def _perception_settings(config: DaemonConfig) -> PerceptionSettings:
         """The detector settings, with the model loaded once now: a bad model stops the daemon (and
         ``run --check``) before any recording is taken."""
+        from edge_agent.sources.image_mask import read_mask
         from edge_agent.sources.model import load_lane_model
         from edge_agent.sources.perceived_video import PerceptionSettings
 
         p = config.processing.perception
         try:
-            settings = PerceptionSettings(p.model, p.card, p.threshold, p.batch_size, p.roi_top_px, p.roi_bottom_px)
-        except ConfigError as exc:
-            raise ConfigError(f"processing.perception: {exc}") from None
+            settings = PerceptionSettings(
+                p.model, p.card, p.threshold, p.batch_size, p.roi_top_px, p.roi_bottom_px, mask=p.mask
+            )
+            if settings.mask is not None:
+                read_mask(settings.mask)  # its size is checked against each recording's camera
+        except (ConfigError, SourceError) as exc:
+            raise type(exc)(f"processing.perception: {exc}") from None
         if settings.model is not None:
             try:
                 load_lane_model(settings.model, settings.card)

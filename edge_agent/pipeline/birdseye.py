@@ -36,13 +36,16 @@ class Roi:
     The ground window is ``x_near..x_far`` metres ahead and ``±y_half`` metres sideways (``x_near`` None:
     from where the bottom of the frame meets the road, but at least 2 m).  The image box
     (pixels of the input frame, ``None`` = the whole frame) excludes the skyline, the bonnet or an
-    overlay: grid cells whose pixel falls outside it are ignored.
+    overlay: grid cells whose pixel falls outside it are ignored.  ``mask`` does the same for any shape
+    (the arc of a bonnet, a burnt-in timestamp, a mount): one boolean per pixel of the frame, ``False``
+    where the detector must not look.  Two ROIs compare equal whatever their masks.
     """
 
     x_near: float | None = None
     x_far: float = 50.0
     y_half: float = 7.0
     image_box: tuple[float, float, float, float] | None = None  # (u0, v0, u1, v1)
+    mask: BoolArray | None = field(default=None, compare=False, repr=False)  # (height, width)
 
     def __post_init__(self) -> None:
         if self.x_near is not None and not (0.5 <= self.x_near < self.x_far <= 300.0):
@@ -53,12 +56,22 @@ class Roi:
             u0, v0, u1, v1 = self.image_box
             if not (u1 > u0 and v1 > v0):
                 raise ValueError(f"ROI image box {self.image_box} is empty")
+        if self.mask is not None and (self.mask.ndim != 2 or self.mask.dtype != np.bool_):
+            raise ValueError(f"ROI mask must be a 2-D array of booleans, got {self.mask.dtype} {self.mask.shape}")
 
     @classmethod
-    def image_rows(cls, width: int, height: int, top: float | None = None, bottom: float | None = None) -> Roi:
-        """The default ground window, reading only image rows ``top..bottom`` (sky above, bonnet below)."""
+    def image_rows(
+        cls,
+        width: int,
+        height: int,
+        top: float | None = None,
+        bottom: float | None = None,
+        mask: BoolArray | None = None,
+    ) -> Roi:
+        """The default ground window, reading only image rows ``top..bottom`` (sky above, bonnet below)
+        and, with a ``mask``, only its true pixels."""
         if top is None and bottom is None:
-            return cls()
+            return cls(mask=mask)
         v0 = 0.0 if top is None else float(top)
         v1 = float(height) if bottom is None else float(bottom)
         box = (0.0, v0, float(width), v1)
@@ -68,7 +81,7 @@ class Roi:
             raise ValueError(f"ROI rows {box[1]:g}..{box[3]:g} leave nothing of the {height} rows of the frame")
         if box[1] >= box[3]:
             raise ValueError(f"ROI rows {box[1]:g}..{box[3]:g} are empty: the top row must lie above the bottom one")
-        return cls(image_box=box)
+        return cls(image_box=box, mask=mask)
 
 
 @dataclass(frozen=True)
@@ -121,6 +134,7 @@ def _check_usable(camera: CameraModel, roi: Roi, xs: FloatArray, valid: BoolArra
     if rows >= MIN_ROWS and width >= MIN_WIDTH_M:
         return
     frame = f"the {camera.width}x{camera.height} image" + (" box" if roi.image_box is not None else "")
+    frame += ", where the mask allows," if roi.mask is not None else ""
     if xs[0] >= roi.x_far:
         seen = f"the bottom of {frame} meets the road {xs[0]:.0f} m ahead, beyond the {roi.x_far:g} m searched"
     else:
@@ -129,7 +143,20 @@ def _check_usable(camera: CameraModel, roi: Roi, xs: FloatArray, valid: BoolArra
             f"across (needs {MIN_ROWS} rows, {MIN_WIDTH_M:g} m across)"
         )
     suspects = "fx, fy, dist and pitch_deg" + (", and the ROI's image rows" if roi.image_box is not None else "")
+    suspects += ", and the mask" if roi.mask is not None else ""
     raise ConfigError(f"the camera sees no usable road area: {seen}; check {suspects}")
+
+
+def _mask_at(mask: BoolArray, px: Float32Array | FloatArray, valid: BoolArray, camera: CameraModel) -> BoolArray:
+    """The mask at each cell's nearest pixel (cells outside the frame: False)."""
+    if mask.shape != (camera.height, camera.width):
+        raise ConfigError(
+            f"the ROI mask is {mask.shape[1]}x{mask.shape[0]} px but the camera's frames are "
+            f"{camera.width}x{camera.height} px"
+        )
+    u = np.clip(np.rint(np.where(valid, px[..., 0], 0.0)), 0, camera.width - 1).astype(np.intp)
+    v = np.clip(np.rint(np.where(valid, px[..., 1], 0.0)), 0, camera.height - 1).astype(np.intp)
+    return np.asarray(mask[v, u] & valid, dtype=np.bool_)
 
 
 @dataclass(frozen=True)
@@ -159,6 +186,8 @@ class GroundGrid:
         with np.errstate(invalid="ignore"):
             valid = (px[..., 0] >= u0) & (px[..., 0] <= u1) & (px[..., 1] >= v0) & (px[..., 1] <= v1)
         valid &= np.isfinite(px).all(axis=2)
+        if roi.mask is not None:
+            valid &= _mask_at(roi.mask, px, valid, camera)
         _check_usable(camera, roi, xs, valid, spacing.dy)
         # Cells outside the frame read a constant border; they are masked out downstream anyway.
         safe = np.where(valid[..., None], px, -10.0).astype(np.float32)

@@ -40,7 +40,9 @@ class PerceptionSettings:
     it), selects the onnx detector; without one the classical detector runs.  ``threshold`` is the
     detection threshold (0.75, as the thesis) and ``batch_size`` the frames per model run.
     ``roi_top_px``/``roi_bottom_px`` bound the image rows the classical detector reads (the sky
-    above, the bonnet below); a model reads the crop its card gives, so they cannot go with one.
+    above, the bonnet below), and ``mask``, an image the size of the frames, hides any other pixels
+    from it (black: the bonnet's arc, a burnt-in timestamp; :mod:`edge_agent.sources.image_mask`).  A
+    model reads the crop its card gives, so none of them can go with one.
     """
 
     model: Path | None = None
@@ -49,6 +51,7 @@ class PerceptionSettings:
     batch_size: int = 1
     roi_top_px: float | None = None
     roi_bottom_px: float | None = None
+    mask: Path | None = None
 
     def __post_init__(self) -> None:
         check_range(self.threshold, "detection threshold", (0.0, 1.0))
@@ -60,22 +63,29 @@ class PerceptionSettings:
             raise ConfigError(
                 "the ROI rows bound what the classical detector reads; a model reads the crop of its card (input.roi)"
             )
+        if self.model is not None and self.mask is not None:
+            raise ConfigError("a mask hides pixels from the classical detector; a model reads the crop of its card")
 
     def roi(self, camera: CameraModel) -> Roi:
-        """The classical detector's ROI for frames of ``camera``."""
+        """The classical detector's ROI for frames of ``camera`` (the mask file read and checked)."""
+        from edge_agent.sources.image_mask import read_mask
+
+        mask = None if self.mask is None else read_mask(self.mask, (camera.width, camera.height))
         try:
-            return Roi.image_rows(camera.width, camera.height, self.roi_top_px, self.roi_bottom_px)
+            return Roi.image_rows(camera.width, camera.height, self.roi_top_px, self.roi_bottom_px, mask)
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
 
     def fingerprint(self) -> str:
-        """The settings and the model's files: a checkpoint must match them to be resumed."""
+        """The settings and the model's or the mask's files: a checkpoint must match them to be resumed."""
         fields: dict[str, Any] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
         if self.model is not None:
             from edge_agent.sources.model import find_card
 
             card = self.card if self.card is not None else find_card(self.model)
             fields["files"] = file_fingerprint(self.model, card)
+        if self.mask is not None:
+            fields["mask_file"] = file_fingerprint(self.mask)
         return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
 
 

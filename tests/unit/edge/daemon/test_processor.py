@@ -151,6 +151,27 @@ def test_a_model_is_found_next_to_the_config_and_loaded_at_start(tmp_path, monke
     assert settings.model == tmp_path / "models" / "lanes.onnx" and settings.threshold == 0.75
 
 
+def test_a_mask_is_found_next_to_the_config_and_checked_at_start(tmp_path, monkeypatch, capsys):
+    import cv2
+    import numpy as np
+
+    from edge_agent.daemon.config import load_config
+
+    monkeypatch.setattr(PipelineProcessor, "_make_osm_source", staticmethod(lambda config: "OSM"))
+    path = write_config(tmp_path, "http://127.0.0.1:9", processing={"perception": {"mask": "masks/dashcam.png"}})
+    assert main(["run", "--config", str(path), "--check"]) == 1
+    err = capsys.readouterr().err
+    assert f"processing.perception: mask {tmp_path / 'masks' / 'dashcam.png'}: no such file" in err, err
+    (tmp_path / "masks").mkdir()
+    cv2.imwrite(str(tmp_path / "masks" / "dashcam.png"), np.zeros((36, 48), np.uint8))
+    assert main(["run", "--config", str(path), "--check"]) == 1
+    assert "dashcam.png hides every pixel" in capsys.readouterr().err
+    cv2.imwrite(str(tmp_path / "masks" / "dashcam.png"), np.full((36, 48), 255, np.uint8))
+    assert main(["run", "--config", str(path), "--check"]) == 0
+    # Its size is the camera's business: checked against each recording's camera file.
+    assert PipelineProcessor(load_config(path))._perception.mask == tmp_path / "masks" / "dashcam.png"
+
+
 @pytest.mark.parametrize(
     ("perception", "message"),
     [
@@ -160,6 +181,7 @@ def test_a_model_is_found_next_to_the_config_and_loaded_at_start(tmp_path, monke
         ({"detector": "onnx"}, "unknown key 'processing.perception.detector'"),
         ({"card": "c.yaml"}, "processing.perception: a model card needs its model"),
         ({"model": "m.onnx", "roi_bottom_px": 500}, "processing.perception: the ROI rows bound what the classical"),
+        ({"model": "m.onnx", "mask": "m.png"}, "processing.perception: a mask hides pixels from the classical"),
     ],
 )
 def test_detector_settings_mistakes_name_the_key(tmp_path, monkeypatch, perception, message):

@@ -1,5 +1,5 @@
-"""The lane detector of a recorded drive: ``process --model/--threshold/--roi-*`` on a short simulated
-video, and the settings' place in the checkpoint.
+"""The lane detector of a recorded drive: ``process --model/--threshold/--roi-*/--mask`` on a short
+simulated video, and the settings' place in the checkpoint.
 
 A user's ONNX export is stood in for by a constant CLRNet graph whose lanes are two ground lines 3.0 m
 apart as the drive's camera sees them; the simulated road's lanes are 3.65 m wide, so the lane width
@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -94,6 +95,23 @@ def test_roi_rows_reach_the_classical_detector(drive, tmp_path, capsys):
     assert _lanes(tmp_path / "kept")
 
 
+def _mask(path: Path, hidden_below: int, size: tuple[int, int] = (480, 360)) -> Path:
+    image = np.full((size[1], size[0]), 255, np.uint8)
+    image[hidden_below:] = 0
+    cv2.imwrite(str(path), image)
+    return path
+
+
+def test_a_mask_reaches_the_classical_detector(drive, tmp_path, capsys):
+    # Black below row 170, as --roi-bottom 170: a sliver of road under the horizon is left.
+    assert main(_args(drive, tmp_path / "out", "--mask", str(_mask(tmp_path / "m.png", 170)))) == 1
+    err = capsys.readouterr().err
+    assert "the camera sees no usable road area" in err and "where the mask allows" in err and "and the mask" in err
+    assert err.count("\n") == 1 and not (tmp_path / "out").exists()
+    assert main(_args(drive, tmp_path / "kept", "--mask", str(_mask(tmp_path / "k.png", 200)))) == 0
+    assert _lanes(tmp_path / "kept")
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -106,10 +124,14 @@ def test_roi_rows_reach_the_classical_detector(drive, tmp_path, capsys):
         (["--roi-bottom", "inf"], "ROI rows must be finite numbers"),
         (["--model", "{model}", "--roi-bottom", "300"], "a model reads the crop of its card"),
         (["--model", "missing.onnx"], "model missing.onnx: no such file"),
+        (["--mask", "missing.png"], "mask missing.png: no such file"),
+        (["--mask", "{small}"], "small.png is 240x180 px but the frames are 480x360 px"),
+        (["--model", "{model}", "--mask", "{small}"], "--mask hides pixels from the classical detector"),
     ],
 )
 def test_detector_option_mistakes_are_one_line(drive, model, tmp_path, capsys, extra, message):
-    extra = [e.replace("{model}", str(model)) for e in extra]
+    small = _mask(tmp_path / "small.png", 100, (240, 180))
+    extra = [e.replace("{model}", str(model)).replace("{small}", str(small)) for e in extra]
     assert main(_args(drive, tmp_path / "out", *extra)) == 1
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1, err
@@ -146,3 +168,11 @@ def test_a_changed_model_or_card_file_is_another_setting(model, tmp_path):
     assert changed_card != before
     copy.write_bytes(model.read_bytes() + b"\0")
     assert PerceptionSettings(model=copy).fingerprint() not in (before, changed_card)
+
+
+def test_a_changed_mask_file_is_another_setting(tmp_path):
+    mask = _mask(tmp_path / "m.png", 300)
+    before = PerceptionSettings(mask=mask).fingerprint()
+    assert PerceptionSettings(mask=mask).fingerprint() == before != PerceptionSettings().fingerprint()
+    _mask(mask, 250)
+    assert PerceptionSettings(mask=mask).fingerprint() != before

@@ -151,6 +151,24 @@ def test_detect_reads_only_the_roi_rows(road_image, camera_file, tmp_path, capsy
     assert "--card needs --model" in _one_line_error(["detect", str(road_image), "--card", "c.yaml"], capsys)
 
 
+def test_detect_does_not_look_where_the_mask_is_black(road_image, camera_file, tmp_path, capsys):
+    mask = np.full((SMALL_CAMERA.height, SMALL_CAMERA.width), 255, np.uint8)
+    mask[:, SMALL_CAMERA.width // 2 :] = 0  # the right half: its two lines are not seen
+    cv2.imwrite(str(tmp_path / "mask.png"), mask)
+    argv = ["detect", str(road_image), "--camera", str(camera_file), "--json"]
+    assert main([*argv, "--mask", str(tmp_path / "mask.png")]) == 0
+    lanes = json.loads(capsys.readouterr().out)[0]["lanes"]
+    assert len(lanes) == 2 and all(u < SMALL_CAMERA.width / 2 for lane in lanes for u, _ in lane["points"])
+    cv2.imwrite(str(tmp_path / "small.png"), mask[::2, ::2])
+    err = _one_line_error([*argv, "--mask", str(tmp_path / "small.png")], capsys)
+    assert f"small.png is 480x360 px but the frames are {SMALL_CAMERA.width}x{SMALL_CAMERA.height} px" in err
+    err = _one_line_error([*argv, "--mask", str(tmp_path / "none.png")], capsys)
+    assert "none.png: no such file" in err
+    onnx = ["detect", str(road_image), "--model", "m.onnx", "--mask", str(tmp_path / "mask.png")]
+    err = _one_line_error(onnx, capsys)
+    assert "--mask hides pixels from the classical detector" in err
+
+
 @pytest.mark.slow
 def test_calibrate_chessboard_on_the_udacity_photos(data_dir, tmp_path, capsys):
     photos = sorted(str(p) for p in (data_dir / "udacity_advanced_lane_lines" / "camera_cal").glob("*.jpg"))
