@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
 from edge_agent.pipeline import lane_metrics as m
 from edge_agent.pipeline.detect_classical import ClassicalDetector
@@ -211,3 +212,54 @@ def test_confidence_means_what_it_says(data_dir):
     low = [ok for c, ok in scored if c < 0.5]
     assert np.mean(high) >= 0.8
     assert np.mean(low) < 0.5
+
+
+def _label_evidence(detector: ClassicalDetector, camera: Any, label: np.ndarray, window_m: float = 0.3) -> float | None:
+    """Fraction of a label's grid rows (in the ground window) with a cell within ``window_m`` of it whose
+    ridge response of the last frame clears the candidate threshold (3 robust deviations); None when
+    no row of the label lies in the window."""
+    grid, response = detector.grid, detector.last_response
+    assert response is not None
+    ground = camera.image_to_vehicle(label)
+    ground = ground[np.isfinite(ground).all(axis=1) & (ground[:, 0] > 0)]  # points above the horizon: none
+    ground = ground[np.argsort(ground[:, 0])]
+    reach = round(window_m / grid.dy)
+    rows = [
+        i for i, x in enumerate(grid.xs) if len(ground) >= 2 and ground[0, 0] <= x <= ground[-1, 0]
+    ]  # fmt: skip
+    seen = hits = 0
+    for i in rows:
+        col = round((grid.ys[0] - np.interp(grid.xs[i], ground[:, 0], ground[:, 1])) / grid.dy)
+        if not (0 <= col < len(grid.ys) and grid.valid[i, col]):
+            continue
+        seen += 1
+        hits += bool(response.z[i, max(0, col - reach) : col + reach + 1].max() >= detector.config.fill_in.z_cap)
+    return hits / seen if seen else None
+
+
+def test_culane_labels_found_are_painted(data_dir):
+    """Every CULane label matched at 0.75 shows paint along it: a true positive is made of markings, not
+    of a vehicle's edge that happens to fall on a label.  Prints what the frames show of those missed."""
+    frames = _culane(data_dir)
+    camera = estimate_from_frames([im for im, _ in frames], guess_camera(1640, 590, 70.0)).camera
+    detector = ClassicalDetector(camera)
+    found, missed = [], []
+    for image, gt in frames:
+        kept = [b for b in detector.detect(image, np.random.default_rng(0)) if b.confidence >= 0.75]
+        lanes = boundaries_to_image(camera, kept)
+        matched: set[int] = set()
+        if lanes and gt:
+            iou = m.culane_iou_matrix([lane.points for lane in lanes], gt, (590, 1640))
+            rows, cols = linear_sum_assignment(1.0 - iou)  # as lane_metrics.culane_frame matches
+            matched = {int(j) for i, j in zip(rows, cols, strict=True) if iou[i, j] > 0.5}
+        for j, label in enumerate(gt):
+            (found if j in matched else missed).append(_label_evidence(detector, camera, label))
+    outside = sum(e is None for e in missed)
+    bare = sum(e is not None and e < 0.1 for e in missed)
+    some = [e for e in missed if e is not None and e >= 0.1]
+    print(
+        f"CULane labels missed at 0.75: {len(missed)}; outside the ground window {outside}, paint on under 10 % "
+        f"of their rows {bare}, on 10 % or more {len(some)} ({sum(e > 0.5 for e in some)} above half); found "
+        f"{len(found)}, {sum(e is not None and e > 0.5 for e in found)} with paint on more than half their rows"
+    )
+    assert found and all(e is not None and e >= 0.1 for e in found)
