@@ -177,7 +177,8 @@ def _host_lane_width(boundaries: list[ParabolicBoundary], x_ref: float = 10.0) -
     return [width] if 2.0 <= width <= 5.5 else []
 
 
-def _with_vanishing_point(camera: CameraModel, u0: float, v0: float) -> CameraModel:
+def with_vanishing_point(camera: CameraModel, u0: float, v0: float) -> CameraModel:
+    """``camera`` turned so that the road's vanishing point is at pixel (u0, v0): pitch and yaw, roll 0."""
     pitch = math.atan((camera.cy - v0) / camera.fy)
     yaw = math.atan((u0 - camera.cx) / camera.fx * math.cos(pitch))
     return camera.with_changes(pitch_deg=math.degrees(pitch), yaw_deg=math.degrees(yaw), roll_deg=0.0)
@@ -226,7 +227,7 @@ def estimate_from_frames(
     starts = [initial.with_changes(pitch_deg=p) for p in opt.start_pitches_deg]
     if edge_vp is not None:
         try:
-            edge_cam = _with_vanishing_point(initial, *edge_vp[0])
+            edge_cam = with_vanishing_point(initial, *edge_vp[0])
             found.append(VanishingCalibration(edge_cam, edge_vp[0], edge_vp[1], None))
             starts = [edge_cam]
         except ConfigError:
@@ -309,7 +310,7 @@ def _refine_from(
         point, n_lines = hit
         measured = float(np.median(widths)) if widths else None
         try:
-            camera = _with_vanishing_point(camera, *point)
+            camera = with_vanishing_point(camera, *point)
             if opt.lane_width_m is not None and measured is not None:
                 camera = _scaled_to_lane_width(camera, opt.lane_width_m, measured)
         except ConfigError:  # a vanishing point that no plausible camera has: this start failed

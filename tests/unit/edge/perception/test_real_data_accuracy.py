@@ -26,7 +26,7 @@ from scipy.optimize import linear_sum_assignment
 from edge_agent.pipeline import lane_metrics as m
 from edge_agent.pipeline.detect_classical import ClassicalDetector
 from edge_agent.pipeline.image_lanes import boundaries_to_image, scale_lanes
-from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
+from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera, with_vanishing_point
 from edge_agent.sources.lane_labels import TuSimpleLabel, read_culane_label, read_tusimple_labels
 
 pytestmark = pytest.mark.slow
@@ -79,10 +79,11 @@ THRESHOLDS = (0.75, 0.5, 0.0)  # the thesis's, a looser one, and every detection
 
 
 def _score_tusimple_like(
-    labels: list[TuSimpleLabel], images: list[Any], thresholds: tuple[float, ...] = THRESHOLDS
+    labels: list[TuSimpleLabel], images: list[Any], thresholds: tuple[float, ...] = THRESHOLDS, camera: Any = None
 ) -> dict[float, m.TuSimpleResult]:
-    """The TuSimple metric at each threshold, from one detection pass over the frames."""
-    camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
+    """The TuSimple metric at each threshold, from one detection pass over the frames (with ``camera``, or
+    the one estimated from them)."""
+    camera = camera or estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
     detector = ClassicalDetector(camera)
     frames: dict[float, list[m.TuSimpleFrame]] = {t: [] for t in thresholds}
     for lab, image in zip(labels, images, strict=True):
@@ -100,10 +101,13 @@ def tusimple_score(data_dir: Path, thresholds: tuple[float, ...] = THRESHOLDS) -
     return _score_tusimple_like(labels, images, thresholds)
 
 
-def culane_score(data_dir: Path, thresholds: tuple[float, ...] = THRESHOLDS) -> tuple[dict[float, m.CULaneResult], int]:
-    """CULane P/R/F1 at each threshold, from one detection pass, and the number of frames."""
+def culane_score(
+    data_dir: Path, thresholds: tuple[float, ...] = THRESHOLDS, camera: Any = None
+) -> tuple[dict[float, m.CULaneResult], int]:
+    """CULane P/R/F1 at each threshold, from one detection pass (with ``camera``, or the one estimated
+    from the frames), and the number of frames."""
     frames = _culane(data_dir)
-    camera = estimate_from_frames([im for im, _ in frames], guess_camera(1640, 590, 70.0)).camera
+    camera = camera or estimate_from_frames([im for im, _ in frames], guess_camera(1640, 590, 70.0)).camera
     detector = ClassicalDetector(camera)
     totals = {t: m.CULaneResult(0, 0, 0) for t in thresholds}
     for image, gt in frames:
@@ -263,3 +267,40 @@ def test_culane_labels_found_are_painted(data_dir):
         f"{len(found)}, {sum(e is not None and e > 0.5 for e in found)} with paint on more than half their rows"
     )
     assert found and all(e is not None and e >= 0.1 for e in found)
+
+
+def _nudged(images: list[Any], guess: Any, step_px: float) -> list[Any]:
+    """The camera estimated from ``images``, and the eight around it with the vanishing point moved by
+    ``step_px`` across, up or down, or both (about 0.13° at the sizes here)."""
+    found = estimate_from_frames(images, guess)
+    u0, v0 = found.vanishing_point
+    return [
+        with_vanishing_point(found.camera, u0 + du * step_px, v0 + dv * step_px)
+        for du in (-1, 0, 1)
+        for dv in (-1, 0, 1)
+    ]
+
+
+def test_the_figures_near_the_estimated_camera(data_dir):
+    """The figures at 0.75 for the estimated camera and for the eight cameras around it whose vanishing
+    point is 1 px off at 512x288 or 2 px off at 1640x590 (0.13° and 0.1° of yaw or pitch).
+
+    The detector was developed on these frames with the estimated cameras, whose figures are the best
+    of the nine (TuSimple) and the second best (CULane); the median is what a camera calibrated as
+    well, but not the same, can expect.  The floors sit just below today's medians, so a change that
+    helps only the one camera shows here."""
+    labels, images = _tusimple(data_dir)
+    tusimple = sorted(
+        _score_tusimple_like(labels, images, (0.75,), camera)[0.75].accuracy
+        for camera in _nudged(images, guess_camera(512, 288, 60.0), 1.0)
+    )
+    frames = _culane(data_dir)
+    culane = sorted(
+        culane_score(data_dir, (0.75,), camera)[0][0.75].f1
+        for camera in _nudged([im for im, _ in frames], guess_camera(1640, 590, 70.0), 2.0)
+    )
+    print(
+        f"TuSimple accuracy at 0.75, nine cameras: {' '.join(f'{a:.3f}' for a in tusimple)} (median {tusimple[4]:.3f})"
+    )
+    print(f"CULane F1 at 0.75, nine cameras: {' '.join(f'{f:.3f}' for f in culane)} (median {culane[4]:.3f})")
+    assert tusimple[4] >= 0.70 and culane[4] >= 0.55  # 0.727 and 0.576 today
