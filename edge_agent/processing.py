@@ -341,7 +341,7 @@ def process_recording(
 ) -> Generator[ChunkResult, None, None]:
     """Process one recording chunk by chunk (docs/edge-processing.md).
 
-    ``perception`` (detector, threshold, ROI rows) applies to a video file; a ``PerceptionSource``
+    ``perception`` (detector, threshold, ROI rows, mask) applies to a video file; a ``PerceptionSource``
     brings its own.
     """
     cam = read_camera(Path(camera))

@@ -148,7 +148,8 @@ def _check_usable(camera: CameraModel, roi: Roi, xs: FloatArray, valid: BoolArra
 
 
 def _mask_at(mask: BoolArray, px: Float32Array | FloatArray, valid: BoolArray, camera: CameraModel) -> BoolArray:
-    """The mask at each cell's nearest pixel (cells outside the frame: False)."""
+    """The mask at each cell's nearest pixel (cells outside the frame read pixel (0, 0): the caller
+    keeps them invalid)."""
     if mask.shape != (camera.height, camera.width):
         raise ConfigError(
             f"the ROI mask is {mask.shape[1]}x{mask.shape[0]} px but the camera's frames are "
@@ -156,7 +157,7 @@ def _mask_at(mask: BoolArray, px: Float32Array | FloatArray, valid: BoolArray, c
         )
     u = np.clip(np.rint(np.where(valid, px[..., 0], 0.0)), 0, camera.width - 1).astype(np.intp)
     v = np.clip(np.rint(np.where(valid, px[..., 1], 0.0)), 0, camera.height - 1).astype(np.intp)
-    return np.asarray(mask[v, u] & valid, dtype=np.bool_)
+    return np.asarray(mask[v, u], dtype=np.bool_)
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,14 @@ class GroundGrid:
     @property
     def dy(self) -> float:
         return float(self.ys[0] - self.ys[1])
+
+    def column_of(self, lateral: npt.ArrayLike) -> FloatArray:
+        """The grid column (fractional) of lateral offsets ``y`` in metres; column 0 is the leftmost."""
+        return np.asarray((self.ys[0] - np.asarray(lateral, dtype=np.float64)) / self.dy)
+
+    def lateral_of(self, column: npt.ArrayLike) -> FloatArray:
+        """The lateral offset (m) of grid columns, fractional ones included: the inverse of :meth:`column_of`."""
+        return np.asarray(self.ys[0] - np.asarray(column, dtype=np.float64) * self.dy)
 
     def valid_with_sides(self, t: int) -> BoolArray:
         """Cells whose side windows at ``t`` cells are inside the image too (cached per ``t``)."""

@@ -141,7 +141,7 @@ def _extract(
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom < 0, 0.5 * (left - right) / denom, 0.0)
     offset = np.clip(offset, -0.5, 0.5)
-    y = grid.ys[0] - (cols + offset) * grid.dy
+    y = grid.lateral_of(cols + offset)
     return Candidates(grid.xs[rows].astype(np.float64), y, rows.astype(np.int64), weight)
 
 

@@ -115,7 +115,7 @@ def line_profile(grid: GroundGrid, response: Response, shape: Shape, us: FloatAr
     NaN where the line crosses fewer than ``min_rows`` rows the filter could look at."""
     a, b, k = shape
     x = grid.xs[:, None]
-    cols = np.rint((grid.ys[0] - (a * x * x + b * x + us[None, :] * (1.0 + k * x))) / grid.dy).astype(np.int64)
+    cols = np.rint(grid.column_of(a * x * x + b * x + us[None, :] * (1.0 + k * x))).astype(np.int64)
     z = response.pooled
     inside = (cols >= 0) & (cols < z.shape[1])
     vals = z[np.arange(len(grid.xs))[:, None], np.clip(cols, 0, z.shape[1] - 1)]
@@ -223,7 +223,7 @@ def _points(
     """Per grid row, the strongest response within ``point_window`` of the line, if it clears ``point_z``."""
     a, b, k = shape
     x = grid.xs
-    centre = (grid.ys[0] - (a * x * x + b * x + u * (1.0 + k * x))) / grid.dy
+    centre = grid.column_of(a * x * x + b * x + u * (1.0 + k * x))
     half = max(1, round(config.point_window / grid.dy))
     offs = np.arange(-half, half + 1)
     cols = np.rint(centre)[:, None].astype(np.int64) + offs[None, :]
@@ -232,7 +232,7 @@ def _points(
     best = np.argmax(vals, axis=1)
     ok = vals[np.arange(len(x)), best] >= config.point_z
     rows = np.flatnonzero(ok)
-    y = grid.ys[0] - cols[rows, best[rows]] * grid.dy
+    y = grid.lateral_of(cols[rows, best[rows]])
     return x[rows].astype(np.float64), y.astype(np.float64), rows.astype(np.int64)
 
 

@@ -194,7 +194,7 @@ def markers_along(grid: GroundGrid, response: Response, line: Fitted, config: Ma
     if not float(sig[max(i - 1, 0) : i + 2].max()) >= config.confirm_significance:
         return None
     rows = np.flatnonzero((grid.xs >= line.x_min) & (grid.xs <= line.x_max))
-    cols = np.rint((grid.ys[0] - line.lateral(grid.xs[rows])) / grid.dy).astype(np.int64)
+    cols = np.rint(grid.column_of(line.lateral(grid.xs[rows]))).astype(np.int64)
     inside = (cols >= 0) & (cols < response.pooled.shape[1])
     rows, cols = rows[inside], cols[inside]
     x = grid.xs[rows[response.pooled[rows, cols] >= config.points.point_z]]  # rows increase with x

@@ -233,7 +233,7 @@ def _label_evidence(detector: ClassicalDetector, camera: Any, label: np.ndarray,
     ]  # fmt: skip
     seen = hits = 0
     for i in rows:
-        col = round((grid.ys[0] - np.interp(grid.xs[i], ground[:, 0], ground[:, 1])) / grid.dy)
+        col = round(float(grid.column_of(np.interp(grid.xs[i], ground[:, 0], ground[:, 1]))))
         if not (0 <= col < len(grid.ys) and grid.valid[i, col]):
             continue
         seen += 1
