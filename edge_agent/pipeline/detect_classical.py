@@ -37,7 +37,13 @@ from edge_agent.pipeline.parabola import (
     msac_parabola,
     sequential_msac,
 )
-from edge_agent.pipeline.parallel_search import SearchConfig, find_offsets, predicted_lateral, search_shape
+from edge_agent.pipeline.parallel_search import (
+    SearchConfig,
+    find_offsets,
+    predicted_lateral,
+    search_shape,
+    search_shape_jointly,
+)
 from edge_agent.pipeline.raised_markers import (
     MarkerConfig,
     marker_lines,
@@ -145,12 +151,42 @@ class ClassicalDetector:
         known = known or []
         pts = self.point_set(cands)
         rng = rng or self._rng
-        fits: list[Fitted] = []
-        if len(pts) >= self.config.fit.min_inliers:
-            if self.config.strategy == "sequential":
+        if len(pts) < self.config.fit.min_inliers or self.config.strategy == "sequential":
+            fits = []
+            if len(pts) >= self.config.fit.min_inliers:
                 fits = [Fitted(params, support) for params, support in sequential_msac(pts, rng, self.config.fit)]
-            else:
-                fits = self._fit_corridors(pts, rng, shape_prior)
+            return self._completed(fits, known)
+        search = self.config.search
+        if shape_prior is not None:
+            shapes = [search_shape(pts.x, pts.y, pts.length, search, shape_prior)]
+        else:
+            # Without a prior the two searches find different optima, and neither is reliably the
+            # right one (search_shape_jointly): each shape's boundaries are found, and the set with
+            # the more confidence in all is kept.  Same start for both, so the choice is reproducible.
+            shapes = [search_shape(pts.x, pts.y, pts.length, search)]
+            if search.joint_hypothesis:
+                jointly = search_shape_jointly(pts.x, pts.y, pts.length, search)
+                shapes += [jointly] if jointly != shapes[0] else []
+        return self._most_confident(shapes, pts, rng, known)
+
+    def _most_confident(
+        self, shapes: list[tuple[float, float, float]], pts: PointSet, rng: np.random.Generator, known: list[Fitted]
+    ) -> list[Fitted]:
+        """The boundaries under each shape, from the same random state; the set with the larger sum of
+        confidences wins (the first on a tie), and the generator continues from its draws."""
+        start = rng.bit_generator.state
+        tried = []
+        for shape in shapes:
+            rng.bit_generator.state = start
+            self.last_shape = shape  # the sensitive pass follows it
+            fits = self._completed(self._fit_corridors(pts, rng, shape), known)
+            total = sum(confidence(f, self.config.boundary_set, self.row_sigma) for f in fits)
+            tried.append((total, fits, shape, rng.bit_generator.state))
+        _, fits, self.last_shape, rng.bit_generator.state = max(tried, key=lambda t: t[0])
+        return fits
+
+    def _completed(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
+        """The corridors' fits made a plausible set, with the sensitive pass, the markers and the joints."""
         if known:
             fits = [f for f in fits if not any(_conflict(f, k, self.config.boundary_set) for k in known)]
         fits = select_plausible(fits, self.config.boundary_set)
@@ -240,11 +276,9 @@ class ClassicalDetector:
         return sorted(out, key=lambda f: -float(f.params[2]))
 
     def _fit_corridors(
-        self, pts: PointSet, rng: np.random.Generator, shape_prior: tuple[float, float, float] | None
+        self, pts: PointSet, rng: np.random.Generator, found_shape: tuple[float, float, float]
     ) -> list[Fitted]:
         fit_cfg, search = self.config.fit, self.config.search
-        found_shape = search_shape(pts.x, pts.y, pts.length, search, shape_prior)
-        self.last_shape = found_shape
         shape = find_offsets(pts.x, pts.y, pts.length, found_shape, search)
         validate = default_validator(fit_cfg)
         fits = []

@@ -11,10 +11,12 @@ coarse to fine; the histogram's peaks are then the boundary offsets.  Points are
 of road their grid row stands for, so a far row (one image row, a metre or two of road) counts as much
 as the paint it shows.
 
-This is a Hough transform over the lane model, cheap because only three shape parameters are searched,
-one or two at a time (about a hundred histograms of at most ``max_points`` points).  The boundaries
-are then fitted one by one, by MSAC, in a corridor around each peak (:mod:`edge_agent.pipeline.parabola`):
-a boundary that is not quite parallel (an exit ramp) still gets its own shape.
+This is a Hough transform over the lane model, cheap because only three shape parameters are searched:
+one at a time (about a hundred histograms of at most ``max_points`` points), or, without a prior,
+heading and curvature together as well (:func:`search_shape_jointly`, some 1300 histograms).  The
+boundaries are then fitted one by one, by MSAC, in a corridor around each peak
+(:mod:`edge_agent.pipeline.parabola`): a boundary that is not quite parallel (an exit ramp) still gets
+its own shape.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ class SearchConfig:
     corridor: float = 0.6  # m each side of a peak whose points go to that boundary's fit
     prior_steps: int = 9  # steps per parameter around a prior shape (video: the previous frame's)
     max_points: int = 1500  # the shape search looks at most at this many points (evenly thinned)
+    joint_hypothesis: bool = True  # without a prior, also try the shape of search_shape_jointly
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,31 @@ def _vary(best: FloatArray, column: int, values: FloatArray) -> FloatArray:
     return shapes
 
 
+def _thinned(
+    x: FloatArray, y: FloatArray, w: FloatArray, config: SearchConfig
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    if len(x) <= config.max_points:
+        return x, y, w
+    keep = np.linspace(0, len(x) - 1, config.max_points).astype(np.int64)
+    return x[keep], y[keep], w[keep]
+
+
+def _refined(
+    x: FloatArray, y: FloatArray, w: FloatArray, best: FloatArray, ranges: FloatArray, steps: list[int], bin_m: float
+) -> tuple[float, float, float]:
+    """A fine joint pass: one grid step each way in all three parameters, at half the bin."""
+    deltas = [2 * ranges[i] / (steps[i] - 1) for i in range(3)]
+    axes = [best[i] + np.linspace(-deltas[i], deltas[i], 3) for i in range(3)]
+    fine = np.stack(np.meshgrid(*axes), -1).reshape(-1, 3)
+    found = _best(x, y, w, fine, bin_m / 2)
+    return float(found[0]), float(found[1]), float(found[2])
+
+
+def _full_ranges(config: SearchConfig) -> tuple[FloatArray, list[int]]:
+    ranges = np.array([config.max_curvature, config.max_slope, config.max_fan])
+    return ranges, [config.curvature_steps, config.slope_steps, config.fan_steps]
+
+
 def search_shape(
     x: FloatArray,
     y: FloatArray,
@@ -89,12 +117,10 @@ def search_shape(
     config: SearchConfig,
     prior: tuple[float, float, float] | None = None,
 ) -> tuple[float, float, float]:
-    """The (A, B, K) under which the points line up best; ``prior`` narrows the search around it."""
-    if len(x) > config.max_points:
-        keep = np.linspace(0, len(x) - 1, config.max_points).astype(np.int64)
-        x, y, w = x[keep], y[keep], w[keep]
-    ranges = np.array([config.max_curvature, config.max_slope, config.max_fan])
-    steps = [config.curvature_steps, config.slope_steps, config.fan_steps]
+    """The (A, B, K) under which the points line up best, one parameter at a time (heading, fan,
+    curvature, heading again); ``prior`` narrows the search around it."""
+    x, y, w = _thinned(x, y, w, config)
+    ranges, steps = _full_ranges(config)
     centre = np.zeros(3)
     if prior is not None:
         ranges = ranges / 6.0
@@ -102,15 +128,32 @@ def search_shape(
         steps = [config.prior_steps] * 3
     grids = [centre[i] + np.linspace(-ranges[i], ranges[i], steps[i]) for i in range(3)]
     best = centre.copy()
-    # One parameter at a time (heading, fan, curvature, heading again), then a fine joint pass.
     for column in (1, 2, 0, 1):
         best = _best(x, y, w, _vary(best, column, grids[column]), config.bin_m)
-    deltas = [2 * ranges[i] / (steps[i] - 1) for i in range(3)]
-    fine = np.stack(np.meshgrid(*[best[i] + np.linspace(-deltas[i], deltas[i], 3) for i in range(3)]), -1).reshape(
-        -1, 3
-    )
-    best = _best(x, y, w, fine, config.bin_m / 2)
-    return float(best[0]), float(best[1]), float(best[2])
+    return _refined(x, y, w, best, ranges, steps, config.bin_m)
+
+
+def search_shape_jointly(
+    x: FloatArray, y: FloatArray, w: FloatArray, config: SearchConfig
+) -> tuple[float, float, float]:
+    """The (A, B, K) found with heading and curvature searched together (the whole grid at the current
+    fan, then the fan; twice).
+
+    On a curve seen over a short stretch, heading and curvature trade off, and the search one parameter
+    at a time can settle on a heading that suits the first curvature it tried (TuSimple frame 1 moved
+    from -0.02 to -0.07 when the camera's yaw changed by 0.13°).  Searching both at once avoids that
+    but finds other optima, not always better ones, so the detector tries both (see
+    :meth:`ClassicalDetector.fit_supported`).  It costs about 25 times the other search (some 10 ms).
+    """
+    x, y, w = _thinned(x, y, w, config)
+    ranges, steps = _full_ranges(config)
+    grids = [np.linspace(-ranges[i], ranges[i], steps[i]) for i in range(3)]
+    aa, bb = (g.ravel() for g in np.meshgrid(grids[0], grids[1], indexing="ij"))
+    best = np.zeros(3)
+    for _ in range(2):
+        best = _best(x, y, w, np.stack([aa, bb, np.full(aa.size, best[2])], -1), config.bin_m)
+        best = _best(x, y, w, _vary(best, 2, grids[2]), config.bin_m)
+    return _refined(x, y, w, best, ranges, steps, config.bin_m)
 
 
 def find_offsets(

@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import edge_agent.pipeline.detect_classical as detect_classical
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.image_lanes import boundaries_to_image
-from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, SMALL_CAMERA, Road, four_lines, render
+from edge_agent.pipeline.parallel_search import SearchConfig
+from tests.unit.edge.perception.synthetic_road import SIM_CAMERA, SMALL_CAMERA, Marking, Road, four_lines, render
 
 XS = np.array([5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
 
@@ -83,3 +85,41 @@ def test_image_lanes_start_at_the_bottom_and_follow_the_paint():
         ground = SMALL_CAMERA.image_to_vehicle(lane.points)
         np.testing.assert_allclose(ground[:, 1], b.lateral(ground[:, 0]), atol=1e-6)
     assert all(0 <= ln.confidence <= 1 for ln in lanes)
+
+
+def _detect_once(image, joint_hypothesis: bool = True):
+    config = ClassicalConfig(search=SearchConfig(joint_hypothesis=joint_hypothesis))
+    return ClassicalDetector(SMALL_CAMERA, config).detect(image, np.random.default_rng(0))
+
+
+def test_a_sharp_bend_is_found_under_the_joint_searchs_shape():
+    """Two lines on a bend of 200 m radius: searched one parameter at a time, the shared shape is wrong
+    (heading 0.12 for 0.03), and one of the two fits lands 1.2 m off its line with both under 0.6; the
+    shape searched jointly gives both lines, 3 cm off and confident, and that set has the more
+    confidence, so it is the one kept."""
+    road = Road((Marking(1.8, dashed=True), Marking(-1.8)), a=0.0025, b=0.03)
+    image = render(SMALL_CAMERA, road)
+    one = _detect_once(image, joint_hypothesis=False)
+    assert max(_errors(road, one)) > 0.5 and all(b.confidence < 0.6 for b in one)
+    found = _detect_once(image)
+    assert len(found) == 2 and max(_errors(road, found)) < 0.05
+    assert all(b.confidence >= 0.75 for b in found)
+    assert _detect_once(image) == found  # the same start for both searches: reproducible
+
+
+def test_without_a_prior_the_set_with_more_confidence_is_kept(monkeypatch):
+    """Whichever search's shape wins, the boundaries are those of that shape alone; of these two roads,
+    the bend is won by the joint search's shape and the gentler curve by the other's."""
+    jointly_only = detect_classical.search_shape_jointly
+    winners = []
+    for road in (Road((Marking(1.8, dashed=True), Marking(-1.8)), a=0.0025, b=0.03), Road(four_lines(), a=0.0015)):
+        image = render(SMALL_CAMERA, road)
+        one = _detect_once(image, joint_hypothesis=False)
+        with monkeypatch.context() as m:
+            m.setattr(detect_classical, "search_shape", lambda x, y, w, c, prior=None: jointly_only(x, y, w, c))
+            joint = _detect_once(image, joint_hypothesis=False)
+        assert one != joint
+        kept = _detect_once(image)
+        assert kept == max(one, joint, key=lambda bs: sum(b.confidence for b in bs))
+        winners.append("joint" if kept == joint else "one")
+    assert winners == ["joint", "one"]

@@ -11,6 +11,7 @@ import numpy as np
 import edge_agent.pipeline.detect_classical as detect_classical
 import edge_agent.pipeline.raised_markers as raised_markers
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
+from edge_agent.pipeline.parallel_search import SearchConfig
 from edge_agent.pipeline.raised_markers import MarkerConfig, marker_lines, markers_along, paired_lines, spot_response
 from edge_agent.pipeline.vanishing import estimate_from_frames, guess_camera
 from edge_agent.sources.lane_labels import read_tusimple_labels
@@ -114,14 +115,19 @@ def _on(b, line) -> bool:
 def test_a_fitted_row_of_markers_counts_the_road_it_marks(data_dir, monkeypatch):
     """TuSimple clips/0313-2/520: the host-left line is a row of Botts' dots in groups about 7 m apart.
 
-    The ridge filter finds it, but its support is the dots alone (0.3 of its length), which left it
-    just below the threshold; the groups along it mark the road between them."""
+    The ridge filter finds it, but its support is the dots alone (0.3 of its length), which leaves it
+    just below the threshold under the shape of the search one parameter at a time; the groups along it
+    mark the road between them.  (Under the shape of the joint search, the detector's other hypothesis,
+    the line is fitted confidently without them, and that hypothesis wins when the markers are off: the
+    rule is shown under the one search.)"""
     camera, image, label = _tusimple_frame(data_dir, "520")
     (host_left,) = [line for line in _label_lines(camera, label) if 0.0 < line[0] < 2.5]
-    (found,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    (default,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    assert default.confidence >= 0.75
+    (found,) = [b for b in _detect_with(camera, image, True, joint_hypothesis=False) if _on(b, host_left)]
     assert found.confidence >= 0.75 and found.strength < 0.5
     monkeypatch.setattr(detect_classical, "markers_along", lambda *a, **k: None)
-    (alone,) = [b for b in _detect_with(camera, image, markers=True) if _on(b, host_left)]
+    (alone,) = [b for b in _detect_with(camera, image, True, joint_hypothesis=False) if _on(b, host_left)]
     assert alone.confidence < 0.75 and alone.c == found.c  # the same line, less sure
 
 
@@ -140,8 +146,10 @@ def test_markers_along_a_boundary_need_a_row_of_them():
     assert markers_along(detector.grid, response, nowhere, config) is None
 
 
-def _detect_with(camera, image, markers: bool):
-    config = ClassicalConfig(markers=MarkerConfig(enabled=markers))
+def _detect_with(camera, image, markers: bool, joint_hypothesis: bool = True):
+    config = ClassicalConfig(
+        markers=MarkerConfig(enabled=markers), search=SearchConfig(joint_hypothesis=joint_hypothesis)
+    )
     return ClassicalDetector(camera, config).detect(image, np.random.default_rng(0))
 
 

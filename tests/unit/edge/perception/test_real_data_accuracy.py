@@ -131,9 +131,9 @@ def test_culane_sample(data_dir):
     print(f"CULane ceiling of any confidence: R {reach:.3f}, F1 {2 * reach / (1 + reach):.3f}")
     assert n == 33
     strict, loose = scores[0.75], scores[0.5]
-    assert strict.f1 >= 0.58 and strict.precision >= 0.84
+    assert strict.f1 >= 0.60 and strict.precision >= 0.86  # 0.624 and 0.885 today
     assert loose.f1 >= 0.54
-    assert scores[0.0].tp >= 54  # what the candidates and fits find at all (56 of 112 labels today)
+    assert scores[0.0].tp >= 56  # what the candidates and fits find at all (58 of 112 labels today)
 
 
 def test_tusimple_frames(data_dir):
@@ -142,11 +142,13 @@ def test_tusimple_frames(data_dir):
         per_frame = " ".join(f"{f.accuracy:.2f}" for f in r.frames)
         print(f"TuSimple (6 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}", per_frame)
     strict, loose = scores[0.75], scores[0.5]
-    # 0.847: frame 4's pair of dot lines and its far-left joint count, and frame 5's host lines (a line
-    # of dots seen twice, and a joint in place of the bright band beside it)
-    assert strict.accuracy >= 0.83 and strict.fp <= 0.05
-    assert loose.accuracy >= 0.86 and loose.fn <= 0.18  # 0.876
-    assert scores[0.0].accuracy >= 0.88  # every detection kept: the ceiling of any confidence (0.897 today)
+    # 0.837: frame 4's pair of dot lines and its far-left joint count, and frame 5's host lines (a line
+    # of dots seen twice, and a joint in place of the bright band beside it); frame 0's host-left line
+    # of dots is the false positive (FP 0.083): under the joint search's shape, which has the more
+    # confidence there, it bends off its label (0.62 of its rows within 20 px)
+    assert strict.accuracy >= 0.82 and strict.fp <= 0.09
+    assert loose.accuracy >= 0.85 and loose.fn <= 0.23  # 0.866 and 0.222
+    assert scores[0.0].accuracy >= 0.87  # every detection kept: the ceiling of any confidence (0.887 today)
 
 
 def test_development_frames(data_dir):
@@ -154,7 +156,7 @@ def test_development_frames(data_dir):
     scores = _score_tusimple_like(labels, images, (0.75, 0.5))
     for t, r in scores.items():
         print(f"TuSimple dev (lanenet, 3 frames, threshold {t}): accuracy {r.accuracy:.3f} FP {r.fp:.3f} FN {r.fn:.3f}")
-    assert scores[0.75].accuracy >= 0.62 and scores[0.5].accuracy >= 0.73  # 0.641 and 0.750 today
+    assert scores[0.75].accuracy >= 0.70 and scores[0.5].accuracy >= 0.72  # 0.714 and 0.735 today
 
 
 def test_dataset_cameras_agree_with_the_labels_vanishing_point(data_dir):
@@ -285,10 +287,11 @@ def test_the_figures_near_the_estimated_camera(data_dir):
     """The figures at 0.75 for the estimated camera and for the eight cameras around it whose vanishing
     point is 1 px off at 512x288 or 2 px off at 1640x590 (0.13° and 0.1° of yaw or pitch).
 
-    The detector was developed on these frames with the estimated cameras, whose figures are the best
-    of the nine (TuSimple) and the second best (CULane); the median is what a camera calibrated as
-    well, but not the same, can expect.  The floors sit just below today's medians, so a change that
-    helps only the one camera shows here."""
+    The detector was developed on these frames with the estimated cameras, whose figures were the best
+    of the nine (TuSimple: 0.847 against a median of 0.727) until it tried a second shape search
+    (search_shape_jointly); the median is what a camera calibrated as well, but not the same, can
+    expect.  The floors sit just below today's medians, so a change that helps only the one camera
+    shows here."""
     labels, images = _tusimple(data_dir)
     tusimple = sorted(
         _score_tusimple_like(labels, images, (0.75,), camera)[0.75].accuracy
@@ -303,4 +306,4 @@ def test_the_figures_near_the_estimated_camera(data_dir):
         f"TuSimple accuracy at 0.75, nine cameras: {' '.join(f'{a:.3f}' for a in tusimple)} (median {tusimple[4]:.3f})"
     )
     print(f"CULane F1 at 0.75, nine cameras: {' '.join(f'{f:.3f}' for f in culane)} (median {culane[4]:.3f})")
-    assert tusimple[4] >= 0.70 and culane[4] >= 0.55  # 0.727 and 0.576 today
+    assert tusimple[4] >= 0.77 and culane[4] >= 0.58  # 0.788 and 0.600 today (0.727 and 0.576 with one search)
