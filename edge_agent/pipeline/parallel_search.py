@@ -143,7 +143,8 @@ def search_shape_jointly(
     at a time can settle on a heading that suits the first curvature it tried (TuSimple frame 1 moved
     from -0.02 to -0.07 when the camera's yaw changed by 0.13°).  Searching both at once avoids that
     but finds other optima, not always better ones, so the detector tries both (see
-    :meth:`ClassicalDetector.fit_supported`).  It costs about 25 times the other search (some 10 ms).
+    :meth:`ClassicalDetector.fit_supported`).  It costs about 20 times the other search (some 9 ms on
+    the 450 points of a typical real frame).
     """
     x, y, w = _thinned(x, y, w, config)
     ranges, steps = _full_ranges(config)
