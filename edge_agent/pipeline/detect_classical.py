@@ -151,11 +151,12 @@ class ClassicalDetector:
         known = known or []
         pts = self.point_set(cands)
         rng = rng or self._rng
-        if len(pts) < self.config.fit.min_inliers or self.config.strategy == "sequential":
-            fits = []
-            if len(pts) >= self.config.fit.min_inliers:
-                fits = [Fitted(params, support) for params, support in sequential_msac(pts, rng, self.config.fit)]
-            return self._completed(fits, known)
+        # Without a shape search this frame, the sensitive pass follows the last one's shape.
+        if len(pts) < self.config.fit.min_inliers:
+            return self._completed([], known, self.last_shape)
+        if self.config.strategy == "sequential":
+            fits = [Fitted(params, support) for params, support in sequential_msac(pts, rng, self.config.fit)]
+            return self._completed(fits, known, self.last_shape)
         search = self.config.search
         if shape_prior is not None:
             shapes = [search_shape(pts.x, pts.y, pts.length, search, shape_prior)]
@@ -178,21 +179,23 @@ class ClassicalDetector:
         tried = []
         for shape in shapes:
             rng.bit_generator.state = start
-            self.last_shape = shape  # the sensitive pass follows it
-            fits = self._completed(self._fit_corridors(pts, rng, shape), known)
+            fits = self._completed(self._fit_corridors(pts, rng, shape), known, shape)
             total = sum(confidence(f, self.config.boundary_set, self.row_sigma) for f in fits)
             tried.append((total, fits, shape, rng.bit_generator.state))
         _, fits, self.last_shape, rng.bit_generator.state = max(tried, key=lambda t: t[0])
         return fits
 
-    def _completed(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
-        """The corridors' fits made a plausible set, with the sensitive pass, the markers and the joints."""
+    def _completed(
+        self, fits: list[Fitted], known: list[Fitted], shape: tuple[float, float, float] | None
+    ) -> list[Fitted]:
+        """The corridors' fits made a plausible set, with the sensitive pass (along ``shape``, the
+        searched road shape), the markers and the joints."""
         if known:
             fits = [f for f in fits if not any(_conflict(f, k, self.config.boundary_set) for k in known)]
         fits = select_plausible(fits, self.config.boundary_set)
         fits = refit_shared_shape(fits, self.config.boundary_set, curvature_weight(self.config.fit))
         if self.config.fill_in.enabled and self._last_ridge is not None:
-            fits = self._fill_in(fits, known)
+            fits = self._fill_in(fits, known, shape or (0.0, 0.0, 0.0))
         fits = heading_agreement(fits, self.config.boundary_set, [*known, *fits])
         if self.config.markers.enabled and self._last_grey is not None:
             fits = self._marker_evidence(fits)
@@ -208,12 +211,12 @@ class ClassicalDetector:
         bs, floor = self.config.boundary_set, self.config.fill_in.reliable
         return [f for f in fits if confidence(f, bs, self.row_sigma) >= floor]
 
-    def _fill_in(self, fits: list[Fitted], known: list[Fitted]) -> list[Fitted]:
+    def _fill_in(self, fits: list[Fitted], known: list[Fitted], shape: tuple[float, float, float]) -> list[Fitted]:
         """The sensitive pass around the reliable boundaries; what it finds replaces weak ones it overlaps."""
         cfg = self.config
         reliable = self._reliable(fits)
         extra = fill_in(
-            self.grid, self._frame_response, [*known, *reliable], self.last_shape or (0.0, 0.0, 0.0), self._row_length,
+            self.grid, self._frame_response, [*known, *reliable], shape, self._row_length,
             cfg.fill_in, cfg.fit, cfg.boundary_set.min_separation,
         )  # fmt: skip
         sep = cfg.boundary_set.min_separation
