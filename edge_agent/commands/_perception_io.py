@@ -68,20 +68,13 @@ def add_detector_arguments(parser: argparse._ActionsContainer) -> None:
 
 def check_detector_arguments(args: argparse.Namespace, onnx: bool) -> None:
     """ConfigError naming the option for a detector option out of range or not for this detector."""
-    from edge_agent.errors import ConfigError, check_range
+    from edge_agent.sources.perceived_video import DetectorNames, check_detector_choices
 
-    check_range(args.threshold, "--threshold", (0.0, 1.0))
-    if args.batch_size < 1:
-        raise ConfigError("--batch-size must be at least 1")
-    if args.card is not None and args.model is None:
-        raise ConfigError("--card needs --model")
-    if onnx and (args.roi_top is not None or args.roi_bottom is not None):
-        raise ConfigError(
-            "--roi-top/--roi-bottom bound what the classical detector reads; a model reads the crop of its card "
-            "(input.roi)"
-        )
-    if onnx and args.mask is not None:
-        raise ConfigError("--mask hides pixels from the classical detector; a model reads the crop of its card")
+    options = DetectorNames("--threshold", "--batch-size", "--model", "--card", "--roi-top/--roi-bottom", "--mask")
+    check_detector_choices(
+        args.threshold, args.batch_size, model=args.model is not None, onnx=onnx, card=args.card is not None,
+        rows=args.roi_top is not None or args.roi_bottom is not None, mask=args.mask is not None, names=options,
+    )  # fmt: skip
 
 
 def roi_options(args: argparse.Namespace) -> str:

@@ -33,6 +33,49 @@ def file_fingerprint(*paths: Path) -> str:
 
 
 @dataclass(frozen=True)
+class DetectorNames:
+    """What the detector's choices are called in errors: options on the command line, settings elsewhere."""
+
+    threshold: str
+    batch_size: str
+    model: str
+    card: str
+    rows: str
+    mask: str
+
+
+SETTING_NAMES = DetectorNames(
+    "detection threshold", "batch size", "its model", "a model card", "the ROI rows", "a mask"
+)
+
+
+def check_detector_choices(
+    threshold: float,
+    batch_size: int,
+    *,
+    model: bool,
+    onnx: bool,
+    card: bool,
+    rows: bool,
+    mask: bool,
+    names: DetectorNames = SETTING_NAMES,
+) -> None:
+    """ConfigError, naming the choice, for a threshold or batch size out of range, a card without a
+    model, or ROI rows or a mask with the onnx detector (a model reads the crop its card gives)."""
+    check_range(threshold, names.threshold, (0.0, 1.0))
+    if batch_size < 1:
+        raise ConfigError(f"{names.batch_size} must be at least 1, got {batch_size}")
+    if card and not model:
+        raise ConfigError(f"{names.card} needs {names.model}")
+    if onnx and rows:
+        raise ConfigError(
+            f"{names.rows} bound what the classical detector reads; a model reads the crop of its card (input.roi)"
+        )
+    if onnx and mask:
+        raise ConfigError(f"{names.mask} hides pixels from the classical detector; a model reads the crop of its card")
+
+
+@dataclass(frozen=True)
 class PerceptionSettings:
     """What the user chooses about the perception of a recorded drive (``process``, the daemon).
 
@@ -54,17 +97,11 @@ class PerceptionSettings:
     mask: Path | None = None
 
     def __post_init__(self) -> None:
-        check_range(self.threshold, "detection threshold", (0.0, 1.0))
-        if self.batch_size < 1:
-            raise ConfigError(f"batch size must be at least 1, got {self.batch_size}")
-        if self.card is not None and self.model is None:
-            raise ConfigError("a model card needs its model")
-        if self.model is not None and (self.roi_top_px is not None or self.roi_bottom_px is not None):
-            raise ConfigError(
-                "the ROI rows bound what the classical detector reads; a model reads the crop of its card (input.roi)"
-            )
-        if self.model is not None and self.mask is not None:
-            raise ConfigError("a mask hides pixels from the classical detector; a model reads the crop of its card")
+        check_detector_choices(
+            self.threshold, self.batch_size, model=self.model is not None, onnx=self.model is not None,
+            card=self.card is not None, rows=self.roi_top_px is not None or self.roi_bottom_px is not None,
+            mask=self.mask is not None,
+        )  # fmt: skip
 
     def roi(self, camera: CameraModel) -> Roi:
         """The classical detector's ROI for frames of ``camera`` (the mask file read and checked)."""
