@@ -307,3 +307,31 @@ def test_the_figures_near_the_estimated_camera(data_dir):
     )
     print(f"CULane F1 at 0.75, nine cameras: {' '.join(f'{f:.3f}' for f in culane)} (median {culane[4]:.3f})")
     assert tusimple[4] >= 0.77 and culane[4] >= 0.58  # 0.788 and 0.600 today (0.727 and 0.576 with one search)
+
+
+HEIGHT_SCALES = (0.9, 0.95, 1.0, 1.05, 1.1)
+
+
+def test_the_figures_at_other_camera_heights(data_dir):
+    """The figures at 0.75 for the estimated camera with its height (the assumed 1.5 m) scaled by
+    0.9-1.1: what the same frames give when the guess of the height is 10 % off (cars' cameras sit at
+    1.2-1.8 m; measured from the host lane's width, these frames' are about 1.6 m and 1.2 m).
+
+    The detector was not developed against these cameras, so they test how far its figures are
+    the estimated height's: they move by up to 0.12 (TuSimple) and 0.08 (CULane) between neighbouring
+    scales, and not monotonically (a host line at 0.74 instead of 0.76 is a lane lost), so the floors
+    are on the median of the five.  With one shape search the medians are 0.707 and 0.558: the floors
+    fail it."""
+    labels, images = _tusimple(data_dir)
+    frames = _culane(data_dir)
+    tusimple_camera = estimate_from_frames(images, guess_camera(512, 288, 60.0)).camera
+    culane_camera = estimate_from_frames([im for im, _ in frames], guess_camera(1640, 590, 70.0)).camera
+    tusimple, culane = [], []
+    for s in HEIGHT_SCALES:
+        camera = tusimple_camera.with_changes(height_m=tusimple_camera.height_m * s)
+        tusimple.append(_score_tusimple_like(labels, images, (0.75,), camera)[0.75].accuracy)
+        camera = culane_camera.with_changes(height_m=culane_camera.height_m * s)
+        culane.append(culane_score(data_dir, (0.75,), camera)[0][0.75].f1)
+    print(f"TuSimple accuracy at 0.75, heights x0.9-1.1: {' '.join(f'{a:.3f}' for a in tusimple)}")
+    print(f"CULane F1 at 0.75, heights x0.9-1.1: {' '.join(f'{f:.3f}' for f in culane)}")
+    assert np.median(tusimple) >= 0.79 and np.median(culane) >= 0.58  # 0.808 and 0.591 today
