@@ -55,20 +55,34 @@ class LaneShape:
     support: FloatArray  # m of road behind each peak
 
 
-def _residual(x: FloatArray, y: FloatArray, shapes: FloatArray) -> FloatArray:
-    """``u`` of every point (columns) under every (A, B, K) row of ``shapes``."""
+# Under a fan K the lines' spacing at x is scaled by 1 + K x; where that falls below this, the lines
+# would have met before x (K = -0.02 meets them at 50 m, the far end of the default window), so a point
+# there says nothing about the shape, and dividing by it would send u off to infinity.
+MIN_FAN_SCALE = 0.1
+
+
+def _residual(x: FloatArray, y: FloatArray, shapes: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """``u`` of every point (columns) under every (A, B, K) row of ``shapes``, and where it is defined
+    (``1 + K x`` at least ``MIN_FAN_SCALE``; elsewhere ``u`` is finite but means nothing)."""
     num = y[None, :] - shapes[:, 0:1] * (x * x)[None, :] - shapes[:, 1:2] * x[None, :]
-    return np.asarray(num / (1.0 + shapes[:, 2:3] * x[None, :]))
+    scale = 1.0 + shapes[:, 2:3] * x[None, :]
+    return np.asarray(num / np.maximum(scale, MIN_FAN_SCALE)), scale >= MIN_FAN_SCALE
 
 
 def _concentration(x: FloatArray, y: FloatArray, w: FloatArray, shapes: FloatArray, bin_m: float) -> FloatArray:
     """Sum of squared histogram weights of ``u`` for each (A, B, K) row of ``shapes``."""
-    d = _residual(x, y, shapes)
-    lo = float(d.min())
+    d, valid = _residual(x, y, shapes)
+    every = bool(valid.all())  # the usual case, kept cheap
+    if not (every or valid.any()):
+        return np.zeros(len(shapes))
+    lo = float(d.min()) if every else float(d[valid].min())
+    weights = np.broadcast_to(w, d.shape) if every else np.where(valid, w[None, :], 0.0)
+    if not every:
+        d = np.where(valid, d, lo)  # in the first bin, with no weight
     idx = np.floor((d - lo) / bin_m).astype(np.int64)
     n_bins = int(idx.max()) + 2
     flat = idx + (np.arange(len(shapes)) * n_bins)[:, None]
-    hist = np.bincount(flat.ravel(), weights=np.broadcast_to(w, d.shape).ravel(), minlength=len(shapes) * n_bins)
+    hist = np.bincount(flat.ravel(), weights=weights.ravel(), minlength=len(shapes) * n_bins)
     hist = hist.reshape(len(shapes), n_bins)
     # Two-bin sums make the score insensitive to where a peak falls between bin edges.
     pairs = hist[:, :-1] + hist[:, 1:]
@@ -162,7 +176,10 @@ def find_offsets(
 ) -> LaneShape:
     """Peaks of the offset histogram under shape (A, B, K): the boundary candidates, left to right."""
     a, b, k = shape
-    d = _residual(x, y, np.array([[a, b, k]]))[0]
+    u, defined = _residual(x, y, np.array([[a, b, k]]))
+    d, w = u[0][defined[0]], w[defined[0]]
+    if d.size == 0:
+        return LaneShape(a, b, k, np.zeros(0), np.zeros(0))
     lo = float(d.min()) - 3 * config.bin_m
     n_bins = int((float(d.max()) - lo) / config.bin_m) + 4
     hist = np.bincount(np.floor((d - lo) / config.bin_m).astype(np.int64), weights=w, minlength=n_bins)

@@ -67,3 +67,27 @@ def test_the_offsets_are_the_peaks_left_to_right():
     lines = shape.support > 10.0  # m of road: the clutter piles up a metre or two here and there
     assert shape.offsets[lines] == pytest.approx([5.4, 1.8, -1.8], abs=0.15)
     assert np.all(np.diff(shape.offsets) < 0)
+
+
+@pytest.mark.parametrize("search", [search_shape, search_shape_jointly])
+def test_points_where_a_searched_fan_meets_the_lines_do_not_break_the_search(search):
+    """The fan K = -0.02 searched scales the lines' spacing by 1 + K x, which is 0 at 50 m, the far end
+    of the default window (and below 0.1 from 45 m).  Points there once sent u to infinity, and the
+    histogram's size with it (an OverflowError on the Udacity frames with a camera seeing 50 m)."""
+    xs = np.linspace(4.0, 50.0, 60)
+    x, y = np.tile(xs, 2), np.concatenate([np.full(xs.size, 1.8), np.full(xs.size, -1.8)])
+    w = np.full(x.size, xs[1] - xs[0])
+    found = search(x, y, w, CONFIG)
+    assert abs(found[0]) < 1e-4 and abs(found[1]) < 0.005 and abs(found[2]) < 0.002
+    assert find_offsets(x, y, w, found, CONFIG).offsets == pytest.approx([1.8, -1.8], abs=0.1)
+
+
+def test_the_offsets_leave_out_the_points_past_where_the_fan_meets_the_lines():
+    xs = np.linspace(4.0, 50.0, 60)
+    x, y = np.tile(xs, 2), np.concatenate([1.8 * (1 - 0.024 * xs), -1.8 * (1 - 0.024 * xs)])
+    shape = find_offsets(x, y, np.full(x.size, xs[1] - xs[0]), (0.0, 0.0, -0.024), CONFIG)
+    assert shape.offsets[shape.support > 5.0] == pytest.approx([1.8, -1.8], abs=0.1)
+    assert np.all(np.isfinite(shape.offsets))
+    assert (
+        find_offsets(x[x > 45], y[x > 45], np.ones(int((x > 45).sum())), (0.0, 0.0, -0.024), CONFIG).offsets.size == 0
+    )

@@ -131,9 +131,9 @@ def test_culane_sample(data_dir):
     print(f"CULane ceiling of any confidence: R {reach:.3f}, F1 {2 * reach / (1 + reach):.3f}")
     assert n == 33
     strict, loose = scores[0.75], scores[0.5]
-    assert strict.f1 >= 0.60 and strict.precision >= 0.86  # 0.624 and 0.885 today
+    assert strict.f1 >= 0.60 and strict.precision >= 0.86  # 0.605 and 0.867 today (0.624, 0.885 before MIN_FAN_SCALE)
     assert loose.f1 >= 0.54
-    assert scores[0.0].tp >= 56  # what the candidates and fits find at all (58 of 112 labels today)
+    assert scores[0.0].tp >= 56  # what the candidates and fits find at all (57 of 112 labels today)
 
 
 def test_tusimple_frames(data_dir):
@@ -148,7 +148,7 @@ def test_tusimple_frames(data_dir):
     # confidence there, it bends off its label (0.62 of its rows within 20 px)
     assert strict.accuracy >= 0.82 and strict.fp <= 0.09
     assert loose.accuracy >= 0.85 and loose.fn <= 0.23  # 0.866 and 0.222
-    assert scores[0.0].accuracy >= 0.87  # every detection kept: the ceiling of any confidence (0.887 today)
+    assert scores[0.0].accuracy >= 0.87  # every detection kept: the ceiling of any confidence (0.875 today)
 
 
 def test_development_frames(data_dir):
@@ -306,7 +306,7 @@ def test_the_figures_near_the_estimated_camera(data_dir):
         f"TuSimple accuracy at 0.75, nine cameras: {' '.join(f'{a:.3f}' for a in tusimple)} (median {tusimple[4]:.3f})"
     )
     print(f"CULane F1 at 0.75, nine cameras: {' '.join(f'{f:.3f}' for f in culane)} (median {culane[4]:.3f})")
-    assert tusimple[4] >= 0.77 and culane[4] >= 0.58  # 0.788 and 0.600 today (0.727 and 0.576 with one search)
+    assert tusimple[4] >= 0.77 and culane[4] >= 0.58  # 0.795 and 0.588 today (0.727 and 0.576 with one search)
 
 
 HEIGHT_SCALES = (0.9, 0.95, 1.0, 1.05, 1.1)
@@ -334,4 +334,4 @@ def test_the_figures_at_other_camera_heights(data_dir):
         culane.append(culane_score(data_dir, (0.75,), camera)[0][0.75].f1)
     print(f"TuSimple accuracy at 0.75, heights x0.9-1.1: {' '.join(f'{a:.3f}' for a in tusimple)}")
     print(f"CULane F1 at 0.75, heights x0.9-1.1: {' '.join(f'{f:.3f}' for f in culane)}")
-    assert np.median(tusimple) >= 0.79 and np.median(culane) >= 0.58  # 0.808 and 0.591 today
+    assert np.median(tusimple) >= 0.79 and np.median(culane) >= 0.58  # 0.801 and 0.591 today
