@@ -59,7 +59,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         description="Pitch and yaw from the vanishing point of the road's edges in frames of "
         "a straight road; intrinsics from --camera, or assumed from --hfov; roll is taken as 0.",
     )
-    van.add_argument("frames", nargs="+", metavar="IMAGE", help="frames of one camera on a straight, marked road")
+    van.add_argument(
+        "frames",
+        nargs="+",
+        metavar="IMAGE|VIDEO",
+        help="frames of one camera on a straight, marked road: images, or one video (see --samples)",
+    )
+    van.add_argument(
+        "--samples", type=int, default=30, help="frames taken from a video, spread evenly over it (default 30)"
+    )
     van.add_argument("--camera", metavar="C.json", help="known intrinsics (and height); else --hfov and --height-m")
     van.add_argument(
         "--hfov", type=float, default=60.0, help="assumed horizontal field of view, 10..170 degrees (default 60)"
@@ -160,8 +168,29 @@ def _chessboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _vanishing_frames(args: argparse.Namespace) -> list[Any]:
+    """The frames to calibrate from: the images, all of one size, or ``--samples`` frames of one video."""
+    from edge_agent.commands._perception_io import read_image
+    from edge_agent.errors import ConfigError, check_range
+    from edge_agent.sources.video import VideoSource, is_video_path
+
+    check_range(args.samples, "--samples", (1, 1000))
+    if any(is_video_path(p) for p in args.frames):
+        if len(args.frames) > 1:
+            raise ConfigError(f"give one video or images, not both or several videos (got {', '.join(args.frames)})")
+        sampled = VideoSource(args.frames[0]).sample(args.samples)
+        print(f"{len(sampled)} frames of {args.frames[0]} (frames {sampled[0][0]}..{sampled[-1][0]})")
+        return [image for _, image in sampled]
+    frames = [read_image(p) for p in args.frames]
+    h, w = frames[0].shape[:2]
+    for path, frame in zip(args.frames, frames, strict=True):
+        if frame.shape[:2] != (h, w):
+            raise ConfigError(f"image {path} is {frame.shape[1]}x{frame.shape[0]} px, the first is {w}x{h}")
+    return frames
+
+
 def _vanishing(args: argparse.Namespace) -> int:
-    from edge_agent.commands._perception_io import read_image, write_json
+    from edge_agent.commands._perception_io import write_json
     from edge_agent.errors import ConfigError, check_range
     from edge_agent.geo.camera import HFOV_RANGE_DEG
     from edge_agent.pipeline.vanishing import LANE_WIDTH_RANGE_M, VanishingOptions, estimate_from_frames, guess_camera
@@ -170,11 +199,8 @@ def _vanishing(args: argparse.Namespace) -> int:
     check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")
     if args.lane_width is not None:
         check_range(args.lane_width, "--lane-width", LANE_WIDTH_RANGE_M, "m")
-    frames = [read_image(p) for p in args.frames]
+    frames = _vanishing_frames(args)
     h, w = frames[0].shape[:2]
-    for path, frame in zip(args.frames, frames, strict=True):
-        if frame.shape[:2] != (h, w):
-            raise ConfigError(f"image {path} is {frame.shape[1]}x{frame.shape[0]} px, the first is {w}x{h}")
     initial = read_camera(args.camera) if args.camera else guess_camera(w, h, args.hfov, args.height_m)
     if (initial.width, initial.height) != (w, h):
         raise ConfigError(f"the camera file describes {initial.width}x{initial.height} px, the frames are {w}x{h}")

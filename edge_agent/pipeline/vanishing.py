@@ -263,9 +263,12 @@ def _height_from_lane_width(
     lane_width_m: float,
     opt: VanishingOptions,
     max_rounds: int = 3,
-    tolerance: float = 0.02,
+    tolerance: float = 0.005,
 ) -> tuple[CameraModel, float | None]:
     """The height scaled until the host lane measures ``lane_width_m``, and the width the returned camera measures.
+
+    Within 0.5 %: a height 1.5 % off (what a 2 % tolerance left on the simulator's drives) moves a
+    boundary 5.5 m to the side by 8 cm, three times the detector's own error there.
 
     More than one round because the detector's own metric priors (the lane-width range, the minimum
     spacing of boundaries) judge the boundaries in the current camera's metres.  None when no frame

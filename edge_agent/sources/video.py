@@ -32,6 +32,12 @@ from edge_agent.geo.camera import CameraModel
 from edge_agent.pipeline.birdseye import FULL_RANGE
 
 Image = npt.NDArray[np.uint8]
+# What commands that take images or a video read as a video (case aside).
+VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm")
+
+
+def is_video_path(path: str | Path) -> bool:
+    return Path(path).suffix.lower() in VIDEO_SUFFIXES
 
 
 class VideoSource:
@@ -130,6 +136,42 @@ class VideoSource:
             cap.release()
         if stop is None:
             self._check_complete(index)
+
+    def sample(self, n: int) -> list[tuple[int, Image]]:
+        """``n`` BGR frames spread evenly over the video, first and last included (all of them when it
+        has no more), in one pass: the frames between are grabbed, not converted.  Without a frame
+        count in the container the whole video is read first."""
+        if n < 1:
+            raise SourceError(f"video {self.path}: at least one frame must be sampled, got {n}")
+        if self.frame_count is None:
+            frames = list(self.read())
+            keep = np.unique(np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(np.int64))
+            return [frames[int(i)] for i in keep]
+        wanted = set(np.linspace(0, self.frame_count - 1, min(n, self.frame_count)).round().astype(np.int64).tolist())
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise SourceError(f"video {self.path}: cannot be opened")
+        out: list[tuple[int, Image]] = []
+        index, failures, last = 0, 0, max(wanted)
+        try:
+            while index <= last:
+                if not cap.grab():
+                    failures += 1
+                    if failures >= self.end_failures:
+                        break  # the end, or the container's count overstates the stream: take what there is
+                    index += 1  # a frame that fails to decode still takes its place (as in read)
+                    continue
+                failures = 0
+                if index in wanted:
+                    ok, frame = cap.retrieve()
+                    if ok and frame is not None and frame.shape[:2] == (self.height, self.width):
+                        out.append((index, np.asarray(frame, dtype=np.uint8)))
+                index += 1
+        finally:
+            cap.release()
+        if not out:
+            raise SourceError(f"video {self.path}: none of the sampled frames could be decoded")
+        return out
 
     def _check_complete(self, seen: int) -> None:
         if self.frame_count is None:

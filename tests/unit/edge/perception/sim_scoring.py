@@ -63,11 +63,14 @@ def score_drive(
     config: PerceptionConfig | None = None,
     warm_up: int = 10,
     gate_m: float = 1.0,
+    camera: CameraModel | None = None,
 ) -> DriveScore:
-    """Perception of the drive's video with its true or nominal camera file, scored against the truth."""
+    """Perception of the drive's video with its true or nominal camera file (or ``camera``), scored
+    against the truth."""
     truth = np.load(drive / "truth" / "frames.npz")
-    cam_file = drive / "truth" / "camera_true.json" if calibration == "true" else drive / "camera.json"
-    camera = read_camera(cam_file)
+    if camera is None:
+        cam_file = drive / "truth" / "camera_true.json" if calibration == "true" else drive / "camera.json"
+        camera = read_camera(cam_file)
     xs = truth["x_ahead"]
     score = DriveScore()
     for fp in Perception(camera, config).run(VideoSource(drive / "video.mp4", camera).frames()):

@@ -113,6 +113,40 @@ def test_calibrate_vanishing_scales_the_height_to_the_lane_width(tmp_path, capsy
     assert heights["width"] == pytest.approx(1.35, rel=0.03)
 
 
+def test_calibrate_vanishing_reads_frames_spread_over_a_video(tmp_path, capsys):
+    """A drive's own video calibrates its camera: --samples frames spread over it, as from images."""
+    cam = SMALL_CAMERA.with_changes(pitch_deg=4.0, yaw_deg=1.5)
+    video = tmp_path / "drive.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), 30.0, (cam.width, cam.height))
+    for i in range(24):
+        writer.write(render(cam, Road(four_lines(), phase=1.5 * i, seed=i)))
+    writer.release()
+    base = tmp_path / "base.json"
+    base.write_text(json.dumps(SMALL_CAMERA.with_changes(pitch_deg=0.0).to_dict()))
+    out = tmp_path / "van.json"
+    argv = ["calibrate", "vanishing", str(video), "--samples", "4", "--camera", str(base), "--out", str(out)]
+    assert main(argv) == 0
+    assert f"4 frames of {video} (frames 0..23)" in capsys.readouterr().out
+    got = CameraModel.from_dict(json.loads(out.read_text()))
+    assert got.pitch_deg == pytest.approx(4.0, abs=0.2) and got.yaw_deg == pytest.approx(1.5, abs=0.2)
+
+
+@pytest.mark.parametrize(
+    ("frames", "message"),
+    [
+        (["drive.mp4", "f.png"], "give one video or images, not both"),
+        (["a.mp4", "b.MOV"], "not both or several videos"),
+        (["junk.mp4"], "video junk.mp4: cannot be opened"),
+    ],
+)
+def test_calibrate_vanishing_takes_one_readable_video(tmp_path, capsys, monkeypatch, frames, message):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "junk.mp4").write_bytes(b"not a video")
+    out = tmp_path / "van.json"
+    assert message in _one_line_error(["calibrate", "vanishing", *frames, "--out", str(out)], capsys)
+    assert not out.exists()
+
+
 def test_doctor_reports_versions_providers_and_findings(camera_file, tmp_path, capsys):
     assert main(["doctor", "--json", "--camera", str(camera_file)]) == 0
     report = json.loads(capsys.readouterr().out)

@@ -79,6 +79,30 @@ def test_nominal_calibration_degrades_as_the_mounting_error_predicts(full_resolu
         assert abs(nominal.rms - geometric) <= 0.05 + true.rms
 
 
+def test_a_drive_calibrated_from_its_own_video_loses_most_of_the_mounting_error(full_resolution_drives):
+    """``calibrate vanishing video.mp4 --camera camera.json --lane-width 3.65`` (the scenario's lanes):
+    pitch and yaw from the drive's own frames and the height from its host lane take the drives'
+    mounting errors (0.3° and 3 cm drawn) out of the nominal camera, and the error with it."""
+    from edge_agent.pipeline.vanishing import VanishingOptions, estimate_from_frames
+    from edge_agent.sources.video import VideoSource
+
+    for drive in full_resolution_drives:
+        nominal, true = read_camera(drive / "camera.json"), read_camera(drive / "truth" / "camera_true.json")
+        frames = [image for _, image in VideoSource(drive / "video.mp4").sample(30)]
+        found = estimate_from_frames(frames, nominal, VanishingOptions(lane_width_m=3.65)).camera
+        scores = {name: score_drive(drive, name) for name in ("true", "nominal")}
+        scores["calibrated"] = score_drive(drive, camera=found)
+        print(
+            f"{drive.name}: pitch {found.pitch_deg:.3f} (true {true.pitch_deg:.3f}, nominal {nominal.pitch_deg:.2f}), "
+            f"yaw {found.yaw_deg:.3f} ({true.yaw_deg:.3f}), height {found.height_m:.4f} ({true.height_m:.4f}); "
+            + ", ".join(f"{name} {s.rms:.3f} m" for name, s in scores.items())
+        )
+        assert found.pitch_deg == pytest.approx(true.pitch_deg, abs=0.1)
+        assert found.yaw_deg == pytest.approx(true.yaw_deg, abs=0.1)
+        assert found.height_m == pytest.approx(true.height_m, abs=0.015)
+        assert scores["calibrated"].rms <= min(scores["true"].rms + 0.05, scores["nominal"].rms / 2)
+
+
 def test_lane_change_is_detected_once_and_slots_follow(lane_change_drive):
     truth = np.load(lane_change_drive / "truth" / "frames.npz")
     host = truth["host_lane"]

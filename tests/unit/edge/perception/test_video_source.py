@@ -182,3 +182,25 @@ def test_a_truncated_video_gives_one_line_on_stderr(tmp_path: Path):
     assert done.returncode == 1
     lines = done.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"edge-agent process: video {mp4}: cannot be opened"), lines
+
+
+def test_frames_sampled_evenly_over_the_video(tmp_path: Path):
+    """What ``calibrate vanishing VIDEO`` reads: first and last included, the same frames a full read gives."""
+    source = VideoSource(_write(tmp_path / "v.mp4", "mp4v"))
+    sampled = source.sample(5)
+    assert [i for i, _ in sampled] == [0, 5, 10, 14, 19]
+    full = dict(source)
+    for i, image in sampled:
+        np.testing.assert_array_equal(image, full[i])
+    assert [i for i, _ in source.sample(50)] == list(range(20))  # more asked for than there are: all
+    with pytest.raises(SourceError, match="at least one frame"):
+        source.sample(0)
+
+
+def test_a_corrupt_sampled_frame_is_left_out(tmp_path: Path):
+    path = _write(tmp_path / "m.avi", "MJPG")
+    data = bytearray(path.read_bytes())
+    k = _jpeg_starts(bytes(data))[10]
+    data[k + 150 : k + 250] = bytes(100)
+    path.write_bytes(bytes(data))
+    assert [i for i, _ in VideoSource(path).sample(3)] == [0, 19]  # frame 10 does not decode
