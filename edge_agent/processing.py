@@ -131,6 +131,7 @@ class ChunkResult:
     frames_total: int
     stats: BuildStats = field(default_factory=BuildStats)
     frames_skipped: int = 0  # undecodable frames so far in this call (skipped and counted, not fatal)
+    mounting: str | None = None  # what the camera's mounting refinement found (PerceptionSettings.refine_mounting)
 
     @property
     def done(self) -> bool:
@@ -171,6 +172,11 @@ class PerceptionSource(Protocol):
     @property
     def frames_skipped(self) -> int:
         """Frames that could not be decoded so far (they yield no perception)."""
+        ...
+
+    @property
+    def mounting(self) -> str | None:
+        """What the camera's mounting refinement from the video found; None when it was not asked for."""
         ...
 
     def frames(self, start: int, stop: int) -> Iterator[FramePerception]:
@@ -380,7 +386,9 @@ def process_recording(
         checkpoint = Checkpoint(recording, run.drive_id, stop, n_frames, index + 1, state)
         if on_progress is not None:
             on_progress(Progress(stop, n_frames, "chunk"))
-        yield ChunkResult(index, tuple(bodies), checkpoint, stop, n_frames, stats, source.frames_skipped)
+        yield ChunkResult(
+            index, tuple(bodies), checkpoint, stop, n_frames, stats, source.frames_skipped, source.mounting
+        )
         start, index = stop, index + 1
 
 

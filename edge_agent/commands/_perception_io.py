@@ -17,7 +17,7 @@ import numpy.typing as npt
 from edge_agent.errors import SourceError
 
 if TYPE_CHECKING:
-    from edge_agent.sources.perceived_video import PerceptionSettings
+    from edge_agent.sources.perceived_video import DetectorNames, PerceptionSettings
 
 
 def read_image(path: str | Path) -> npt.NDArray[np.uint8]:
@@ -68,12 +68,22 @@ def add_detector_arguments(parser: argparse._ActionsContainer) -> None:
 
 def check_detector_arguments(args: argparse.Namespace, onnx: bool) -> None:
     """ConfigError naming the option for a detector option out of range or not for this detector."""
-    from edge_agent.sources.perceived_video import DetectorNames, check_detector_choices
+    from edge_agent.sources.perceived_video import check_detector_choices
 
-    options = DetectorNames("--threshold", "--batch-size", "--model", "--card", "--roi-top/--roi-bottom", "--mask")
     check_detector_choices(
         args.threshold, args.batch_size, model=args.model is not None, onnx=onnx, card=args.card is not None,
-        rows=args.roi_top is not None or args.roi_bottom is not None, mask=args.mask is not None, names=options,
+        rows=args.roi_top is not None or args.roi_bottom is not None, mask=args.mask is not None,
+        names=_option_names(),
+    )  # fmt: skip
+
+
+def _option_names() -> DetectorNames:
+    """The detector's choices as the command line names them, in errors."""
+    from edge_agent.sources.perceived_video import DetectorNames
+
+    return DetectorNames(
+        "--threshold", "--batch-size", "--model", "--card", "--roi-top/--roi-bottom", "--mask",
+        "--refine-mounting", "--lane-width",
     )  # fmt: skip
 
 
@@ -84,10 +94,12 @@ def roi_options(args: argparse.Namespace) -> str:
 
 def perception_settings(args: argparse.Namespace) -> PerceptionSettings:
     """``process``'s detector options as the :class:`PerceptionSettings` of a recorded drive."""
-    from edge_agent.sources.perceived_video import PerceptionSettings
+    from edge_agent.sources.perceived_video import PerceptionSettings, check_mounting_choices
 
     check_detector_arguments(args, onnx=args.model is not None)
+    check_mounting_choices(args.refine_mounting, args.lane_width, _option_names())
     return PerceptionSettings(
         model=args.model, card=args.card, threshold=args.threshold, batch_size=args.batch_size,
         roi_top_px=args.roi_top, roi_bottom_px=args.roi_bottom, mask=args.mask,
+        refine_mounting=args.refine_mounting, lane_width_m=args.lane_width,
     )  # fmt: skip

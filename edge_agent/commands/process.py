@@ -38,6 +38,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress display")
     add_detector_arguments(parser.add_argument_group("lane detector (default: classical, no weights)"))
+    mounting = parser.add_argument_group("camera mounting (default: the camera file's)")
+    mounting.add_argument(
+        "--refine-mounting", action="store_true",
+        help="take the camera's pitch and yaw from frames spread over the video (calibrate vanishing)",
+    )  # fmt: skip
+    mounting.add_argument(
+        "--lane-width",
+        type=float,
+        metavar="M",
+        help="with --refine-mounting: the roads' lane width, 2..6 m, for the height",
+    )
 
 
 BODY_GLOB = "upload-*.*"  # what a run writes into --out (json or kml), and all it removes with --overwrite
@@ -99,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
     source: RoadSource = OsmFile(args.osm) if args.osm is not None else OverpassEndpoint(args.overpass)
     written: list[Path] = []
     lanes = skipped = 0
+    said_mounting = False
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
         TimeRemainingColumn(), disable=args.quiet, transient=True, console=None,
@@ -123,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
                 written.append(write_atomic(args.out / f"upload-{chunk.index:03d}-{k:02d}.{args.format}", data))
                 lanes += len(body.lanes)
             skipped = chunk.frames_skipped
+            if chunk.mounting is not None and not said_mounting:
+                print(f"edge-agent process: {chunk.mounting}", file=sys.stderr)
+                said_mounting = True
     note = f" ({skipped} undecodable video frames skipped)" if skipped else ""
     print(f"{len(written)} upload bodies with {lanes} lanes written to {args.out}{note}")
     if not written:

@@ -123,6 +123,10 @@ class PerceptionSection(_Section):
     roi_top_px: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
     roi_bottom_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
     mask: ConfigPath | None = None  # black where the classical detector must not look (edge_agent.sources.image_mask)
+    # The camera's pitch and yaw from each recording's own frames, and with lane_width_m (the roads'
+    # lanes) its height (edge_agent.sources.mounting); False: the recording's camera file as it is.
+    refine_mounting: bool = False
+    lane_width_m: Annotated[float, Field(allow_inf_nan=False)] | None = None
 
 
 class ProcessingConfig(_Section):

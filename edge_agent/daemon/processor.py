@@ -100,8 +100,9 @@ class PipelineProcessor:
         p = config.processing.perception
         try:
             settings = PerceptionSettings(
-                p.model, p.card, p.threshold, p.batch_size, p.roi_top_px, p.roi_bottom_px, mask=p.mask
-            )
+                p.model, p.card, p.threshold, p.batch_size, p.roi_top_px, p.roi_bottom_px, mask=p.mask,
+                refine_mounting=p.refine_mounting, lane_width_m=p.lane_width_m,
+            )  # fmt: skip
             if settings.mask is not None:
                 read_mask(settings.mask)  # its size is checked against each recording's camera
         except (ConfigError, SourceError) as exc:
@@ -149,8 +150,11 @@ class PipelineProcessor:
             on_progress=progress,
             perception=self._perception,
         )
-        skipped = 0
+        skipped, mounting = 0, None
         for result in chunks:
+            if result.mounting != mounting:  # once per run over the recording (a resume refines it again)
+                mounting = result.mounting
+                log.info("%s: %s", recording.recording_id, mounting)
             if result.frames_skipped > skipped:  # undecodable frames are skipped, not fatal: say so once per chunk
                 log.warning("%s: %d undecodable video frames skipped so far", recording.recording_id,
                             result.frames_skipped)  # fmt: skip

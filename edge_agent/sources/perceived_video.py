@@ -42,11 +42,25 @@ class DetectorNames:
     card: str
     rows: str
     mask: str
+    refine: str = "refine_mounting"
+    lane_width: str = "lane_width_m"
 
 
 SETTING_NAMES = DetectorNames(
     "detection threshold", "batch size", "its model", "a model card", "the ROI rows", "a mask"
 )
+
+
+def check_mounting_choices(refine: bool, lane_width_m: float | None, names: DetectorNames = SETTING_NAMES) -> None:
+    """ConfigError, naming the choice, for a lane width out of range or without the mounting
+    refinement it is for."""
+    from edge_agent.pipeline.vanishing import LANE_WIDTH_RANGE_M
+
+    if lane_width_m is None:
+        return
+    check_range(lane_width_m, names.lane_width, LANE_WIDTH_RANGE_M, "m")
+    if not refine:
+        raise ConfigError(f"{names.lane_width} sets the height the mounting refinement finds: it needs {names.refine}")
 
 
 def check_detector_choices(
@@ -85,7 +99,9 @@ class PerceptionSettings:
     ``roi_top_px``/``roi_bottom_px`` bound the image rows the classical detector reads (the sky
     above, the bonnet below), and ``mask``, an image the size of the frames, hides any other pixels
     from it (black: the bonnet's arc, a burnt-in timestamp; :mod:`edge_agent.sources.image_mask`).  A
-    model reads the crop its card gives, so none of them can go with one.
+    model reads the crop its card gives, so none of them can go with one.  ``refine_mounting`` takes
+    the camera's pitch and yaw, and with ``lane_width_m`` (the roads' lanes, m) its height, from the
+    drive's own video instead of the camera file (:mod:`edge_agent.sources.mounting`).
     """
 
     model: Path | None = None
@@ -95,6 +111,8 @@ class PerceptionSettings:
     roi_top_px: float | None = None
     roi_bottom_px: float | None = None
     mask: Path | None = None
+    refine_mounting: bool = False
+    lane_width_m: float | None = None
 
     def __post_init__(self) -> None:
         check_detector_choices(
@@ -102,6 +120,7 @@ class PerceptionSettings:
             card=self.card is not None, rows=self.roi_top_px is not None or self.roi_bottom_px is not None,
             mask=self.mask is not None,
         )  # fmt: skip
+        check_mounting_choices(self.refine_mounting, self.lane_width_m)
 
     def roi(self, camera: CameraModel) -> Roi:
         """The classical detector's ROI for frames of ``camera`` (the mask file read and checked)."""
@@ -159,6 +178,12 @@ class VideoPerception:
             self._model = load_lane_model(self._settings.model, self._settings.card)
         self._video = VideoSource(video, camera)
         self._path = video
+        self._mounting: str | None = None
+        if self._settings.refine_mounting:
+            from edge_agent.sources.mounting import refine_mounting
+
+            found = refine_mounting(self._video, camera, self._settings.lane_width_m, self._roi)
+            self._camera, self._mounting = found.camera, found.note
         count = self._video.frame_count
         self._n = count if count is not None else sum(1 for _ in self._video)
         self._iter: Iterator[FramePerception] | None = None
@@ -180,6 +205,10 @@ class VideoPerception:
     @property
     def frames_skipped(self) -> int:
         return self._video.skipped
+
+    @property
+    def mounting(self) -> str | None:
+        return self._mounting
 
     def _open(self, start: int) -> None:
         warm = max(0, start - WARMUP_FRAMES)

@@ -19,6 +19,8 @@ from typing import Any
 
 import yaml
 
+INTERSTATE_LANE_M = 3.66  # 12 ft, the US interstate standard: what a fleet knows of these roads
+
 
 @dataclass
 class Vehicle:
@@ -59,7 +61,13 @@ def prepare(drive_dir: Path, root: Path, vehicle_id: str, token: str, api_url: s
         "sender": {"backoff_base_s": 0.5, "backoff_cap_s": 5.0, "idle_poll_s": 0.5},
         "idle": {"state_file": str(state_file), "max_load": 1000.0, "check_interval_s": 1.0},
         "mapcache": {"enabled": True, "zoom": 15, "radius_m": 300.0, "interval_s": 2.0},
-        "processing": {"osm_file": str(osm), "progress_log_s": 10.0},
+        # Each vehicle's camera file is the fleet's nominal mounting; the daemon refines it from each
+        # drive's own video, the height from a 12 ft (3.66 m) interstate lane (docs/perception.md).
+        "processing": {
+            "osm_file": str(osm),
+            "progress_log_s": 10.0,
+            "perception": {"refine_mounting": True, "lane_width_m": INTERSTATE_LANE_M},
+        },
     }
     path = folder / "daemon.yaml"
     path.write_text(yaml.safe_dump(config, sort_keys=False))

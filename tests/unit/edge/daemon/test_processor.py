@@ -19,7 +19,7 @@ from edge_agent.errors import ConfigError
 from .helpers import make_config, make_upload, write_config, write_recording
 
 
-def _fake_process_recording(calls):
+def _fake_process_recording(calls, mounting=None):
     def process_recording(video, gnss, camera, osm_source, config, *, resume=None, on_progress=None, perception=None):
         calls.append({"video": video, "gnss": gnss, "camera": camera, "osm": osm_source, "config": config,
                       "resume": resume, "perception": perception})  # fmt: skip
@@ -30,7 +30,7 @@ def _fake_process_recording(calls):
             cp = processing.Checkpoint("fp", "drive-1", (i + 1) * 10, 30, i, {"k": i})
             skipped = 2 if i >= 1 else 0  # two undecodable frames in the second chunk
             yield processing.ChunkResult(
-                i, (make_upload("drive-1", i, 0),), cp, (i + 1) * 10, 30, frames_skipped=skipped
+                i, (make_upload("drive-1", i, 0),), cp, (i + 1) * 10, 30, frames_skipped=skipped, mounting=mounting
             )
 
     return process_recording
@@ -122,13 +122,30 @@ def test_the_detector_settings_reach_the_pipeline(tmp_path, monkeypatch):
     monkeypatch.setattr(PipelineProcessor, "_make_osm_source", staticmethod(lambda config: "OSM"))
     calls: list[dict[str, object]] = []
     monkeypatch.setattr(processing, "process_recording", _fake_process_recording(calls))
-    perception = {"threshold": 0.6, "roi_top_px": 40, "roi_bottom_px": 500}
+    perception = {
+        "threshold": 0.6,
+        "roi_top_px": 40,
+        "roi_bottom_px": 500,
+        "refine_mounting": True,
+        "lane_width_m": 3.5,
+    }
     cfg = make_config(tmp_path, processing={"perception": perception})
     d = write_recording(cfg.recordings.dir, "rec")
     rec = inspect(d, cfg.recordings, time.time())
     assert isinstance(rec, Recording)
     list(PipelineProcessor(cfg).process(rec, resume=None, on_progress=lambda *a: None))
-    assert calls[0]["perception"] == PerceptionSettings(threshold=0.6, roi_top_px=40.0, roi_bottom_px=500.0)
+    assert calls[0]["perception"] == PerceptionSettings(
+        threshold=0.6, roi_top_px=40.0, roi_bottom_px=500.0, refine_mounting=True, lane_width_m=3.5
+    )
+
+
+def test_the_mounting_refinement_is_logged_once_per_run(adapter, monkeypatch, caplog):
+    proc, rec, _ = adapter
+    note = "mounting from 30 frames of the video: pitch 2.86°, yaw -0.18°, height 1.374 m"
+    monkeypatch.setattr(processing, "process_recording", _fake_process_recording([], mounting=note))
+    with caplog.at_level("INFO", logger="edge_agent.daemon.processor"):
+        list(proc.process(rec, resume=None, on_progress=lambda *a: None))
+    assert [r.getMessage() for r in caplog.records if "mounting" in r.getMessage()] == [f"{rec.recording_id}: {note}"]
 
 
 def test_a_model_is_found_next_to_the_config_and_loaded_at_start(tmp_path, monkeypatch, capsys):
@@ -182,6 +199,8 @@ def test_a_mask_is_found_next_to_the_config_and_checked_at_start(tmp_path, monke
         ({"card": "c.yaml"}, "processing.perception: a model card needs its model"),
         ({"model": "m.onnx", "roi_bottom_px": 500}, "processing.perception: the ROI rows bound what the classical"),
         ({"model": "m.onnx", "mask": "m.png"}, "processing.perception: a mask hides pixels from the classical"),
+        ({"lane_width_m": 3.5}, "processing.perception: lane_width_m sets the height .* it needs refine_mounting"),
+        ({"refine_mounting": True, "lane_width_m": 12}, "processing.perception: lane_width_m 12 is outside 2..6 m"),
     ],
 )
 def test_detector_settings_mistakes_name_the_key(tmp_path, monkeypatch, perception, message):

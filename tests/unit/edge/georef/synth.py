@@ -212,6 +212,10 @@ class SyntheticPerception:
     def frames_skipped(self) -> int:
         return 0
 
+    @property
+    def mounting(self) -> str | None:
+        return None
+
     def frames(self, start: int, stop: int) -> Iterator[FramePerception]:
         self.calls.append((start, stop))
         for k in range(start, stop):

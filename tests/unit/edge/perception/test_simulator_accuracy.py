@@ -80,16 +80,18 @@ def test_nominal_calibration_degrades_as_the_mounting_error_predicts(full_resolu
 
 
 def test_a_drive_calibrated_from_its_own_video_loses_most_of_the_mounting_error(full_resolution_drives):
-    """``calibrate vanishing video.mp4 --camera camera.json --lane-width 3.65`` (the scenario's lanes):
-    pitch and yaw from the drive's own frames and the height from its host lane take the drives'
-    mounting errors (0.3° and 3 cm drawn) out of the nominal camera, and the error with it."""
-    from edge_agent.pipeline.vanishing import VanishingOptions, estimate_from_frames
+    """``process --refine-mounting --lane-width 3.65`` (the scenario's lanes; ``calibrate vanishing
+    video.mp4`` finds the same): pitch and yaw from the drive's own frames and the height from its host
+    lane take the drives' mounting errors (0.3° and 3 cm drawn) out of the nominal camera, and the
+    error with it."""
+    from edge_agent.sources.mounting import refine_mounting
     from edge_agent.sources.video import VideoSource
 
     for drive in full_resolution_drives:
         nominal, true = read_camera(drive / "camera.json"), read_camera(drive / "truth" / "camera_true.json")
-        frames = [image for _, image in VideoSource(drive / "video.mp4").sample(30)]
-        found = estimate_from_frames(frames, nominal, VanishingOptions(lane_width_m=3.65)).camera
+        refinement = refine_mounting(VideoSource(drive / "video.mp4"), nominal, 3.65)
+        assert refinement.refined
+        found = refinement.camera
         scores = {name: score_drive(drive, name) for name in ("true", "nominal")}
         scores["calibrated"] = score_drive(drive, camera=found)
         print(
