@@ -18,18 +18,23 @@ from tests.unit.edge.perception.sim_scoring import read_camera
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def drive(tmp_path_factory) -> Path:
-    """One half-resolution drive of 240 frames, mounted off the nominal camera file as the scenario draws it."""
+def _simulated(out: Path, max_frames: int | None) -> Path:
+    """The default scenario's first drive at half resolution (the demo's), mounted off the nominal
+    camera file as the scenario draws it."""
     from edge_agent.sim.runner import simulate
     from edge_agent.sim.scenario import load_scenario, validate_scenario
 
     data = load_scenario(None).model_dump(by_alias=True)
     data["drives"]["count"] = 1
     data["camera"]["scale"] = 0.5
-    out = tmp_path_factory.mktemp("sim_mounting")
-    simulate(validate_scenario(data, "mounting-test"), out, max_frames=240)
+    simulate(validate_scenario(data, "mounting-test"), out, max_frames=max_frames)
     return out / "drive_01"
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory) -> Path:
+    """Its first 240 frames (8 s)."""
+    return _simulated(tmp_path_factory.mktemp("sim_mounting"), 240)
 
 
 def test_the_mounting_is_recovered_from_the_drive(drive):
@@ -37,12 +42,29 @@ def test_the_mounting_is_recovered_from_the_drive(drive):
     assert abs(nominal.pitch_deg - true.pitch_deg) > 0.1  # there is something to recover
     found = refine_mounting(VideoSource(drive / "video.mp4"), nominal, 3.65)
     assert found.refined and "mounting from 30 frames of the video" in found.note and "host lane 3.6" in found.note
+    assert "yaw from the vanishing point: 8 s of video is too short" in found.note
     assert found.camera.pitch_deg == pytest.approx(true.pitch_deg, abs=0.1)
     assert found.camera.yaw_deg == pytest.approx(true.yaw_deg, abs=0.1)
     assert found.camera.height_m == pytest.approx(true.height_m, abs=0.015)
     assert (found.camera.fx, found.camera.dist) == (nominal.fx, nominal.dist)  # the intrinsics are the file's
     without_width = refine_mounting(VideoSource(drive / "video.mp4"), nominal, None)
     assert without_width.camera.height_m == nominal.height_m and "height from the camera file" in without_width.note
+
+
+def test_over_a_whole_drive_the_yaw_comes_from_the_host_lines_heading(tmp_path):
+    """The whole drive (1129 frames, 38 s: a straight into a curve of about 600 m).  The curve moves
+    the vanishing point sideways, and its yaw is 0.28° off; the host lines' heading at the car, which
+    averages to zero while the car keeps its lane, brings it within 0.1°."""
+    from edge_agent.pipeline.vanishing import VanishingOptions, estimate_from_frames
+
+    drive = _simulated(tmp_path, None)
+    nominal, true = read_camera(drive / "camera.json"), read_camera(drive / "truth" / "camera_true.json")
+    found = refine_mounting(VideoSource(drive / "video.mp4"), nominal, 3.66)
+    assert found.refined and "yaw from the host lines' heading" in found.note
+    assert found.camera.yaw_deg == pytest.approx(true.yaw_deg, abs=0.1)
+    frames = [image for _, image in VideoSource(drive / "video.mp4").sample(30)]
+    by_vanishing_point = estimate_from_frames(frames, nominal, VanishingOptions(lane_width_m=3.66)).camera
+    assert abs(by_vanishing_point.yaw_deg - true.yaw_deg) > 0.2
 
 
 def test_a_video_without_a_road_keeps_the_camera_file(drive, tmp_path):
