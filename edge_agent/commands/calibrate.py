@@ -168,8 +168,9 @@ def _chessboard(args: argparse.Namespace) -> int:
     return 0
 
 
-def _vanishing_frames(args: argparse.Namespace) -> list[Any]:
-    """The frames to calibrate from: the images, all of one size, or ``--samples`` frames of one video."""
+def _vanishing_frames(args: argparse.Namespace) -> tuple[list[Any], float | None]:
+    """The frames to calibrate from: the images, all of one size, or ``--samples`` frames of one video;
+    and the seconds of video they span (None for images)."""
     from edge_agent.commands._perception_io import read_image
     from edge_agent.errors import ConfigError, check_range
     from edge_agent.sources.video import VideoSource, is_video_path
@@ -178,15 +179,16 @@ def _vanishing_frames(args: argparse.Namespace) -> list[Any]:
     if any(is_video_path(p) for p in args.frames):
         if len(args.frames) > 1:
             raise ConfigError(f"give one video or images, not both or several videos (got {', '.join(args.frames)})")
-        sampled = VideoSource(args.frames[0]).sample(args.samples)
+        video = VideoSource(args.frames[0])
+        sampled = video.sample(args.samples)
         print(f"{len(sampled)} frames of {args.frames[0]} (frames {sampled[0][0]}..{sampled[-1][0]})")
-        return [image for _, image in sampled]
+        return [image for _, image in sampled], sampled[-1][0] / video.fps
     frames = [read_image(p) for p in args.frames]
     h, w = frames[0].shape[:2]
     for path, frame in zip(args.frames, frames, strict=True):
         if frame.shape[:2] != (h, w):
             raise ConfigError(f"image {path} is {frame.shape[1]}x{frame.shape[0]} px, the first is {w}x{h}")
-    return frames
+    return frames, None
 
 
 def _vanishing(args: argparse.Namespace) -> int:
@@ -199,18 +201,24 @@ def _vanishing(args: argparse.Namespace) -> int:
     check_range(args.hfov, "--hfov", HFOV_RANGE_DEG, "degrees")
     if args.lane_width is not None:
         check_range(args.lane_width, "--lane-width", LANE_WIDTH_RANGE_M, "m")
-    frames = _vanishing_frames(args)
+    frames, seconds = _vanishing_frames(args)
     h, w = frames[0].shape[:2]
     initial = read_camera(args.camera) if args.camera else guess_camera(w, h, args.hfov, args.height_m)
     if (initial.width, initial.height) != (w, h):
         raise ConfigError(f"the camera file describes {initial.width}x{initial.height} px, the frames are {w}x{h}")
     result = estimate_from_frames(frames, initial, VanishingOptions(lane_width_m=args.lane_width))
-    cam = result.camera
+    cam, yaw = result.camera, None
+    if seconds is not None:  # a drive: its host lines' heading corrects the yaw that curves bias
+        from edge_agent.pipeline.detect_classical import ClassicalConfig
+        from edge_agent.sources.mounting import yaw_from_headings
+
+        cam, yaw = yaw_from_headings(frames, cam, ClassicalConfig(), seconds)
     write_json(args.out, cam.to_dict())
     u0, v0 = result.vanishing_point
     print(
         f"wrote {args.out}: vanishing point ({u0:.1f}, {v0:.1f}) from {result.n_lines} lines; "
         f"pitch {cam.pitch_deg:.2f}°, yaw {cam.yaw_deg:.2f}°, height {cam.height_m:.2f} m, fx {cam.fx:.1f} px"
+        + ("" if yaw is None else f"; {yaw}")
     )
     if args.lane_width is not None:
         if result.lane_width_m is None:

@@ -63,16 +63,7 @@ def refine_mounting(
         found = estimate_from_frames(frames, camera, VanishingOptions(lane_width_m=lane_width_m, detector=detector))
     except ConfigError as exc:
         return MountingRefinement(camera, False, f"mounting kept from the camera file: {exc}")
-    new, yaw = found.camera, "yaw from the host lines' heading"
-    seconds = sampled[-1][0] / video.fps
-    if seconds < MIN_HEADING_S:
-        yaw = f"yaw from the vanishing point: {seconds:.0f} s of video is too short for the host lines' heading"
-    for _ in range(HEADING_ROUNDS if seconds >= MIN_HEADING_S else 0):
-        heading = host_heading(frames, new, detector)
-        if heading is None:
-            yaw = "yaw from the vanishing point: too few confident host lines for their heading"
-            break
-        new = new.with_changes(yaw_deg=new.yaw_deg - math.degrees(math.atan(heading)))
+    new, yaw = yaw_from_headings(frames, found.camera, detector, sampled[-1][0] / video.fps)
     ratio = new.height_m / camera.height_m
     seen = f"pitch {new.pitch_deg:.2f}°, yaw {new.yaw_deg:.2f}°, height {new.height_m:.3f} m"
     if (
@@ -93,6 +84,25 @@ def refine_mounting(
         f"{camera.yaw_deg:.2f}°, {camera.height_m:.3f} m; {height}; {yaw})"
     )
     return MountingRefinement(new, True, note)
+
+
+def yaw_from_headings(
+    frames: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, config: ClassicalConfig, seconds: float
+) -> tuple[CameraModel, str]:
+    """``camera`` with its yaw corrected by the host lines' heading in ``frames``, spread over
+    ``seconds`` of video, and where the yaw came from (the vanishing point's is kept for a video
+    shorter than ``MIN_HEADING_S``, or one with too few confident host lines)."""
+    if seconds < MIN_HEADING_S:
+        return (
+            camera,
+            f"yaw from the vanishing point: {seconds:.0f} s of video is too short for the host lines' heading",
+        )
+    for _ in range(HEADING_ROUNDS):
+        heading = host_heading(frames, camera, config)
+        if heading is None:
+            return camera, "yaw from the vanishing point: too few confident host lines for their heading"
+        camera = camera.with_changes(yaw_deg=camera.yaw_deg - math.degrees(math.atan(heading)))
+    return camera, "yaw from the host lines' heading"
 
 
 def host_heading(frames: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, config: ClassicalConfig) -> float | None:

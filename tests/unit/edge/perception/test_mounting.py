@@ -37,6 +37,12 @@ def drive(tmp_path_factory) -> Path:
     return _simulated(tmp_path_factory.mktemp("sim_mounting"), 240)
 
 
+@pytest.fixture(scope="module")
+def whole_drive(tmp_path_factory) -> Path:
+    """All of it: 1129 frames, 38 s, a straight into a curve of about 600 m."""
+    return _simulated(tmp_path_factory.mktemp("sim_mounting_whole"), None)
+
+
 def test_the_mounting_is_recovered_from_the_drive(drive):
     nominal, true = read_camera(drive / "camera.json"), read_camera(drive / "truth" / "camera_true.json")
     assert abs(nominal.pitch_deg - true.pitch_deg) > 0.1  # there is something to recover
@@ -51,13 +57,12 @@ def test_the_mounting_is_recovered_from_the_drive(drive):
     assert without_width.camera.height_m == nominal.height_m and "height from the camera file" in without_width.note
 
 
-def test_over_a_whole_drive_the_yaw_comes_from_the_host_lines_heading(tmp_path):
-    """The whole drive (1129 frames, 38 s: a straight into a curve of about 600 m).  The curve moves
-    the vanishing point sideways, and its yaw is 0.28° off; the host lines' heading at the car, which
-    averages to zero while the car keeps its lane, brings it within 0.1°."""
+def test_over_a_whole_drive_the_yaw_comes_from_the_host_lines_heading(whole_drive):
+    """The curve moves the vanishing point sideways, and its yaw is 0.28° off; the host lines' heading
+    at the car, which averages to zero while the car keeps its lane, brings it within 0.1°."""
     from edge_agent.pipeline.vanishing import VanishingOptions, estimate_from_frames
 
-    drive = _simulated(tmp_path, None)
+    drive = whole_drive
     nominal, true = read_camera(drive / "camera.json"), read_camera(drive / "truth" / "camera_true.json")
     found = refine_mounting(VideoSource(drive / "video.mp4"), nominal, 3.66)
     assert found.refined and "yaw from the host lines' heading" in found.note
@@ -65,6 +70,16 @@ def test_over_a_whole_drive_the_yaw_comes_from_the_host_lines_heading(tmp_path):
     frames = [image for _, image in VideoSource(drive / "video.mp4").sample(30)]
     by_vanishing_point = estimate_from_frames(frames, nominal, VanishingOptions(lane_width_m=3.66)).camera
     assert abs(by_vanishing_point.yaw_deg - true.yaw_deg) > 0.2
+
+
+def test_calibrate_vanishing_on_a_drive_takes_the_yaw_from_the_headings_too(whole_drive, tmp_path, capsys):
+    out = tmp_path / "camera.json"
+    argv = ["calibrate", "vanishing", str(whole_drive / "video.mp4"), "--camera", str(whole_drive / "camera.json"),
+            "--lane-width", "3.66", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert "; yaw from the host lines' heading" in capsys.readouterr().out
+    true = read_camera(whole_drive / "truth" / "camera_true.json")
+    assert read_camera(out).yaw_deg == pytest.approx(true.yaw_deg, abs=0.1)
 
 
 def test_a_video_without_a_road_keeps_the_camera_file(drive, tmp_path):
