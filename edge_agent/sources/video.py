@@ -140,13 +140,11 @@ class VideoSource:
     def sample(self, n: int) -> list[tuple[int, Image]]:
         """``n`` BGR frames spread evenly over the video, first and last included (all of them when it
         has no more), in one pass: the frames between are grabbed, not converted.  Without a frame
-        count in the container the whole video is read first."""
+        count in the container, see :meth:`_sample_uncounted`."""
         if n < 1:
             raise SourceError(f"video {self.path}: at least one frame must be sampled, got {n}")
         if self.frame_count is None:
-            frames = list(self.read())
-            keep = np.unique(np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(np.int64))
-            return [frames[int(i)] for i in keep]
+            return self._sample_uncounted(n)
         wanted = set(np.linspace(0, self.frame_count - 1, min(n, self.frame_count)).round().astype(np.int64).tolist())
         cap = cv2.VideoCapture(str(self.path))
         if not cap.isOpened():
@@ -172,6 +170,23 @@ class VideoSource:
         if not out:
             raise SourceError(f"video {self.path}: none of the sampled frames could be decoded")
         return out
+
+    def _sample_uncounted(self, n: int) -> list[tuple[int, Image]]:
+        """``sample`` of a stream whose length is not known until its end: every ``step``-th frame is
+        kept, and the step doubles whenever more than ``2n`` are held, so a long drive never sits in
+        memory whole; then ``n`` of those, spread evenly."""
+        kept: list[tuple[int, Image]] = []
+        step = 1
+        for index, image in self.read():
+            if index % step:
+                continue
+            kept.append((index, image))
+            if len(kept) > 2 * n:
+                kept, step = kept[::2], step * 2
+        if not kept:
+            raise SourceError(f"video {self.path}: none of the sampled frames could be decoded")
+        keep = np.unique(np.linspace(0, len(kept) - 1, min(n, len(kept))).round().astype(np.int64))
+        return [kept[int(i)] for i in keep]
 
     def _check_complete(self, seen: int) -> None:
         if self.frame_count is None:

@@ -204,3 +204,16 @@ def test_a_corrupt_sampled_frame_is_left_out(tmp_path: Path):
     data[k + 150 : k + 250] = bytes(100)
     path.write_bytes(bytes(data))
     assert [i for i, _ in VideoSource(path).sample(3)] == [0, 19]  # frame 10 does not decode
+
+
+def test_a_stream_without_a_frame_count_is_sampled_without_holding_it_whole(tmp_path: Path, monkeypatch):
+    """Some containers (raw H.264, some AVI) give no count: the frames kept are thinned as the stream
+    goes (every 2nd, then every 4th: never more than twice the samples asked for), then spread evenly.
+    Holding the whole stream would give frames 0, 10 and 19 here."""
+    source = VideoSource(_write(tmp_path / "v.mp4", "mp4v"))
+    monkeypatch.setattr(source, "frame_count", None)
+    sampled = source.sample(3)
+    assert [i for i, _ in sampled] == [0, 8, 16]
+    full = dict(VideoSource(tmp_path / "v.mp4"))
+    for i, image in sampled:
+        np.testing.assert_array_equal(image, full[i])
