@@ -66,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="frames of one camera on a straight, marked road: images, or one video (see --samples)",
     )
     van.add_argument(
-        "--samples", type=int, default=30, help="frames taken from a video, spread evenly over it (default 30)"
+        "--samples", type=int, default=30, help="frames taken from a video, spread evenly over it, 1..300 (default 30)"
     )
     van.add_argument("--camera", metavar="C.json", help="known intrinsics (and height); else --hfov and --height-m")
     van.add_argument(
@@ -175,7 +175,7 @@ def _vanishing_frames(args: argparse.Namespace) -> tuple[list[Any], float | None
     from edge_agent.errors import ConfigError, check_range
     from edge_agent.sources.video import VideoSource, is_video_path
 
-    check_range(args.samples, "--samples", (1, 1000))
+    check_range(args.samples, "--samples", (1, 300))  # all held at once: 300 frames of 1080p are 1.9 GB
     if any(is_video_path(p) for p in args.frames):
         if len(args.frames) > 1:
             raise ConfigError(f"give one video or images, not both or several videos (got {', '.join(args.frames)})")

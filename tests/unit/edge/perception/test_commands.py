@@ -137,6 +137,7 @@ def test_calibrate_vanishing_reads_frames_spread_over_a_video(tmp_path, capsys):
         (["drive.mp4", "f.png"], "give one video or images, not both"),
         (["a.mp4", "b.MOV"], "not both or several videos"),
         (["junk.mp4"], "video junk.mp4: cannot be opened"),
+        (["junk.mp4", "--samples", "301"], "--samples 301 is outside 1..300"),
     ],
 )
 def test_calibrate_vanishing_takes_one_readable_video(tmp_path, capsys, monkeypatch, frames, message):
