@@ -154,6 +154,14 @@ def refit_shared_shape(fits: list[Fitted], config: BoundarySetConfig, curvature_
     return fits
 
 
+def weighted_median(values: npt.ArrayLike, weights: npt.ArrayLike) -> float:
+    """The value below which half the weight lies (of a non-empty sample)."""
+    v, w = np.asarray(values, dtype=np.float64), np.asarray(weights, dtype=np.float64)
+    order = np.argsort(v)
+    cum = np.cumsum(w[order])
+    return float(v[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+
 def heading_agreement(
     fits: list[Fitted], config: BoundarySetConfig, reference: list[Fitted] | None = None
 ) -> list[Fitted]:
@@ -173,10 +181,7 @@ def heading_agreement(
         others = [f for f in reference if f is not fit]
         road = 0.0
         if others:
-            heads = np.array([f.params[1] for f in others])
-            order = np.argsort(heads)
-            cum = np.cumsum(np.array([f.covered_length() for f in others])[order])
-            road = float(heads[order][np.searchsorted(cum, 0.5 * cum[-1])])
+            road = weighted_median([float(f.params[1]) for f in others], [f.covered_length() for f in others])
         excess = max(0.0, abs(float(fit.params[1]) - road) - config.heading_free)
         out.append(replace(fit, agreement=math.exp(-0.5 * (excess / config.heading_sigma) ** 2)))
     return out

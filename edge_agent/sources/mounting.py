@@ -30,6 +30,7 @@ import numpy.typing as npt
 from edge_agent.errors import ConfigError
 from edge_agent.geo.camera import CameraModel
 from edge_agent.pipeline.birdseye import Roi
+from edge_agent.pipeline.boundary_set import weighted_median
 from edge_agent.pipeline.detect_classical import ClassicalConfig, ClassicalDetector
 from edge_agent.pipeline.vanishing import VanishingOptions, estimate_from_frames
 from edge_agent.sources.video import VideoSource
@@ -106,8 +107,8 @@ def yaw_from_headings(
 
 
 def host_heading(frames: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, config: ClassicalConfig) -> float | None:
-    """The painted-length-weighted median heading at the car (``b``, rad) of the confident host-lane
-    boundaries in ``frames``; None with fewer than ``MIN_HOST_LINES`` of them."""
+    """The median heading at the car (``b``, rad), weighted by the stretch of road each spans, of the
+    confident host-lane boundaries in ``frames``; None with fewer than ``MIN_HOST_LINES`` of them."""
     detector = ClassicalDetector(camera, config)
     heads, lengths = [], []
     for image in frames:
@@ -115,8 +116,4 @@ def host_heading(frames: Sequence[npt.NDArray[np.uint8]], camera: CameraModel, c
             if b.confidence >= 0.75 and abs(b.c) < HOST_OFFSET_M:
                 heads.append(b.b)
                 lengths.append(b.x_max - b.x_min)
-    if len(heads) < MIN_HOST_LINES:
-        return None
-    order = np.argsort(heads)
-    cum = np.cumsum(np.asarray(lengths)[order])
-    return float(np.asarray(heads)[order][np.searchsorted(cum, 0.5 * cum[-1])])
+    return weighted_median(heads, lengths) if len(heads) >= MIN_HOST_LINES else None
