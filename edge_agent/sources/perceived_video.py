@@ -34,7 +34,8 @@ def file_fingerprint(*paths: Path) -> str:
 
 @dataclass(frozen=True)
 class DetectorNames:
-    """What the detector's choices are called in errors: options on the command line, settings elsewhere."""
+    """What the detector's (and the mounting refinement's) choices are called in errors: options on the
+    command line, settings elsewhere."""
 
     threshold: str
     batch_size: str
@@ -42,13 +43,14 @@ class DetectorNames:
     card: str
     rows: str
     mask: str
-    refine: str = "refine_mounting"
-    lane_width: str = "lane_width_m"
+    refine: str
+    lane_width: str
 
 
 SETTING_NAMES = DetectorNames(
-    "detection threshold", "batch size", "its model", "a model card", "the ROI rows", "a mask"
-)
+    "detection threshold", "batch size", "its model", "a model card", "the ROI rows", "a mask",
+    "refine_mounting", "lane_width_m",
+)  # fmt: skip
 
 
 def check_mounting_choices(refine: bool, lane_width_m: float | None, names: DetectorNames = SETTING_NAMES) -> None:
