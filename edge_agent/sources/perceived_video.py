@@ -12,12 +12,15 @@ import json
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from edge_agent.errors import ConfigError, SourceError, check_range, os_reason
 from edge_agent.geo.camera import CameraModel
 from edge_agent.pipeline.birdseye import Roi
 from edge_agent.pipeline.types import FramePerception
+
+if TYPE_CHECKING:
+    from edge_agent.sources.mounting import MountingRefinement
 
 
 def file_fingerprint(*paths: Path) -> str:
@@ -180,12 +183,7 @@ class VideoPerception:
             self._model = load_lane_model(self._settings.model, self._settings.card)
         self._video = VideoSource(video, camera)
         self._path = video
-        self._mounting: str | None = None
-        if self._settings.refine_mounting:
-            from edge_agent.sources.mounting import refine_mounting
-
-            found = refine_mounting(self._video, camera, self._settings.lane_width_m, self._roi)
-            self._camera, self._mounting = found.camera, found.note
+        self._refined: MountingRefinement | None = None  # see _perception_camera
         count = self._video.frame_count
         self._n = count if count is not None else sum(1 for _ in self._video)
         self._iter: Iterator[FramePerception] | None = None
@@ -210,7 +208,19 @@ class VideoPerception:
 
     @property
     def mounting(self) -> str | None:
-        return self._mounting
+        return None if self._refined is None else self._refined.note
+
+    def _perception_camera(self) -> CameraModel:
+        """The camera file's camera, or with ``refine_mounting`` the one the video shows.  Worked out at
+        the first frame asked for, once: by then ``process_recording`` has read the GNSS log and the
+        roads, so a bad one fails before the video has been grabbed through."""
+        if not self._settings.refine_mounting:
+            return self._camera
+        if self._refined is None:
+            from edge_agent.sources.mounting import refine_mounting
+
+            self._refined = refine_mounting(self._video, self._camera, self._settings.lane_width_m, self._roi)
+        return self._refined.camera
 
     def _open(self, start: int) -> None:
         warm = max(0, start - WARMUP_FRAMES)
@@ -225,8 +235,9 @@ class VideoPerception:
             luma_levels=self._video.luma_levels,
         )
         session, card = (None, None) if self._model is None else (self._model.session, self._model.card)
+        camera = self._perception_camera()
         try:
-            perception = Perception(self._camera, config, session=session, card=card)
+            perception = Perception(camera, config, session=session, card=card)
         except ConfigError as exc:  # a camera that sees no road: say which file describes it
             raise ConfigError(f"{self._camera_name}: {exc}") from None
         # The classical detector reads brightness only: the decoder's luma plane, without colour conversion.

@@ -139,3 +139,16 @@ def test_process_mounting_options_are_checked_first(drive, tmp_path, capsys, ext
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not (tmp_path / "out").exists()
+
+
+def test_the_refinement_waits_for_the_first_frame_asked_for(drive):
+    """``process_recording`` reads the GNSS log and the roads after making its video source: a bad one
+    must fail before the video is grabbed through for the mounting."""
+    from edge_agent.sources.perceived_video import PerceptionSettings, VideoPerception
+
+    source = VideoPerception(
+        drive / "video.mp4", read_camera(drive / "camera.json"), settings=PerceptionSettings(refine_mounting=True)
+    )
+    assert source.mounting is None
+    next(iter(source.frames(0, 1)))
+    assert source.mounting is not None and source.mounting.startswith("mounting from 30 frames of the video")
