@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
 from edge_agent.pipeline.detect_classical import ClassicalDetector
 from edge_agent.pipeline.types import ParabolicBoundary
@@ -40,17 +41,12 @@ def _confident(detector: ClassicalDetector, image: np.ndarray) -> list[Parabolic
 
 
 def _matched(a: list[ParabolicBoundary], b: list[ParabolicBoundary]) -> int:
-    """Boundaries of ``a`` paired one to one with a boundary of ``b`` within MATCH_M at 15 m (nearest first)."""
-    ya = [float(x.lateral(15.0)) for x in a]
-    yb = [float(x.lateral(15.0)) for x in b]
-    pairs = sorted((abs(p - q), i, j) for i, p in enumerate(ya) for j, q in enumerate(yb))
-    used_a: set[int] = set()
-    used_b: set[int] = set()
-    for gap, i, j in pairs:
-        if gap < MATCH_M and i not in used_a and j not in used_b:
-            used_a.add(i)
-            used_b.add(j)
-    return len(used_a)
+    """Boundaries of ``a`` paired one to one with a boundary of ``b`` within MATCH_M at 15 m."""
+    if not (a and b):
+        return 0
+    gap = np.abs(np.array([x.lateral(15.0) for x in a])[:, None] - np.array([x.lateral(15.0) for x in b])[None, :])
+    rows, cols = linear_sum_assignment(np.minimum(gap, MATCH_M))  # pairs beyond MATCH_M cost the same
+    return int((gap[rows, cols] < MATCH_M).sum())
 
 
 def agreement(data_dir: Path) -> dict[str, tuple[int, int]]:
