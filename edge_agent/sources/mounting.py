@@ -59,12 +59,12 @@ def refine_mounting(
     detector's (a mask hides the bonnet from the lane-width measurement too)."""
     sampled = video.sample(SAMPLES)
     frames = [image for _, image in sampled]
-    detector = ClassicalConfig(roi=roi or Roi())
+    config = ClassicalConfig(roi=roi or Roi())
     try:
-        found = estimate_from_frames(frames, camera, VanishingOptions(lane_width_m=lane_width_m, detector=detector))
+        found = estimate_from_frames(frames, camera, VanishingOptions(lane_width_m=lane_width_m, detector=config))
     except ConfigError as exc:
         return MountingRefinement(camera, False, f"mounting kept from the camera file: {exc}")
-    new, yaw = yaw_from_headings(frames, found.camera, detector, sampled[-1][0] / video.fps)
+    new, yaw = yaw_from_headings(frames, found.camera, config, sampled[-1][0] / video.fps)
     ratio = new.height_m / camera.height_m
     seen = f"pitch {new.pitch_deg:.2f}°, yaw {new.yaw_deg:.2f}°, height {new.height_m:.3f} m"
     if (
